@@ -1,0 +1,114 @@
+"""Pinhole camera, viewpoints and rays (DESIGN §3: OpenCV camera frame, roll-free look-at)."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+WORLD_UP = (0.0, 0.0, 1.0)
+
+
+@struct.dataclass
+class CameraConfig:
+    """Static camera intrinsics. Default: RealSense D435-like, f = 910 px at 1280 x 720.
+
+    width, height: image size in pixels; hfov_deg: horizontal field of view;
+    max_depth: returns beyond it read as 0 (no return), like the real sensor.
+    """
+
+    width: int = struct.field(pytree_node=False, default=320)
+    height: int = struct.field(pytree_node=False, default=180)
+    hfov_deg: float = struct.field(pytree_node=False,
+                                   default=2 * math.degrees(math.atan(640 / 910)))
+    max_depth: float = struct.field(pytree_node=False, default=4.0)
+
+    def __post_init__(self):
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 2 or v > 8192:
+                raise ValueError(f"CameraConfig.{name} must be an integer in [2, 8192], got {v!r}")
+        if not (isinstance(self.hfov_deg, (int, float)) and 1.0 <= self.hfov_deg <= 170.0):
+            raise ValueError(f"CameraConfig.hfov_deg must be in [1, 170], got {self.hfov_deg!r}")
+        if not (isinstance(self.max_depth, (int, float)) and 0 < self.max_depth < 1e3):
+            raise ValueError(f"CameraConfig.max_depth must be in (0, 1000) m, got "
+                             f"{self.max_depth!r}")
+
+    @property
+    def fx(self) -> float:
+        return (self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2)
+
+    @property
+    def fy(self) -> float:
+        return self.fx  # square pixels
+
+    @property
+    def cx(self) -> float:
+        return (self.width - 1) / 2
+
+    @property
+    def cy(self) -> float:
+        return (self.height - 1) / 2
+
+    @property
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        return self.fx, self.fy, self.cx, self.cy
+
+
+def look_at_rotation(view):
+    """Camera-to-world rotation of a viewpoint, columns = OpenCV axes (x right, y down, z fwd).
+
+    view: (..., 6) = camera position p and look-at point f, world frame, roll-free.
+    A view looking straight up or down has no defined roll; world +x then serves as 'up'.
+    """
+    p, f = view[..., :3], view[..., 3:]
+    fwd = f - p
+    fwd = fwd / jnp.maximum(jnp.linalg.norm(fwd, axis=-1, keepdims=True), 1e-9)
+    up = jnp.broadcast_to(jnp.asarray(WORLD_UP, fwd.dtype), fwd.shape)
+    right = jnp.cross(fwd, up)
+    n = jnp.linalg.norm(right, axis=-1, keepdims=True)
+    alt = jnp.cross(fwd, jnp.broadcast_to(jnp.asarray((1.0, 0.0, 0.0), fwd.dtype), fwd.shape))
+    right = jnp.where(n > 1e-6, right, alt)
+    right = right / jnp.maximum(jnp.linalg.norm(right, axis=-1, keepdims=True), 1e-9)
+    down = jnp.cross(fwd, right)
+    return jnp.stack([right, down, fwd], -1)
+
+
+def camera_pose(view):
+    """(..., 6) viewpoint -> (..., 4, 4) camera-to-world pose in the OpenCV convention."""
+    rot = look_at_rotation(view)
+    top = jnp.concatenate([rot, view[..., :3, None]], -1)
+    bottom = jnp.broadcast_to(jnp.asarray([0.0, 0.0, 0.0, 1.0], rot.dtype), top.shape[:-2] + (1, 4))
+    return jnp.concatenate([top, bottom], -2)
+
+
+def pixel_directions(cam: CameraConfig):
+    """(H, W, 3) unnormalized camera-frame directions (x, y, 1) through pixel centres."""
+    u = (jnp.arange(cam.width, dtype=jnp.float32) - cam.cx) / cam.fx
+    v = (jnp.arange(cam.height, dtype=jnp.float32) - cam.cy) / cam.fy
+    uu, vv = jnp.meshgrid(u, v)
+    return jnp.stack([uu, vv, jnp.ones_like(uu)], -1)
+
+
+def camera_rays(view, cam: CameraConfig):
+    """World-frame rays of every pixel of viewpoint ``view`` (6,).
+
+    Returns (origins (H, W, 3), dirs (H, W, 3)) with unit directions; pixel (u, v) = column u,
+    row v, as in the image arrays.
+    """
+    view = jnp.asarray(view, jnp.float32)
+    rot = look_at_rotation(view)
+    d = pixel_directions(cam) @ rot.T
+    d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    return jnp.broadcast_to(view[:3], d.shape), d
+
+
+def project(points, view, cam: CameraConfig):
+    """World points (..., 3) -> (u, v, z): pixel coordinates (float) and z-depth (m)."""
+    rot = look_at_rotation(jnp.asarray(view, jnp.float32))
+    pc = (points - view[:3]) @ rot
+    z = pc[..., 2]
+    zs = jnp.where(z > 1e-6, z, 1e-6)
+    return cam.fx * pc[..., 0] / zs + cam.cx, cam.fy * pc[..., 1] / zs + cam.cy, z

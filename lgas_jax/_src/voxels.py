@@ -1,0 +1,120 @@
+"""Voxel belief of the shelf interior, voxel-centric integration and ROI coverage (eq. 1).
+
+Labels (DESIGN §3): -1 outside this shelf's interior, 0 unknown, 1 observed free,
+2 observed occupied. The grid is anchored at the interior's front-bottom-centre, sized for the
+largest shelf; smaller shelves mark the rest -1. Axis order (x depth, y width, z height).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from lgas_jax._src.camera import CameraConfig, project
+
+OUTSIDE, UNKNOWN, FREE, OCCUPIED = -1, 0, 1, 2
+
+
+@struct.dataclass
+class GridConfig:
+    """Static voxel grid. voxel: edge length (m); extent: (depth, width, height) it covers (m)."""
+
+    voxel: float = struct.field(pytree_node=False, default=0.02)
+    extent: tuple = struct.field(pytree_node=False, default=(1.00, 1.40, 0.40))
+
+    def __post_init__(self):
+        if not (isinstance(self.voxel, (int, float)) and math.isfinite(self.voxel)
+                and 0.002 <= self.voxel <= 0.2):
+            raise ValueError(f"GridConfig.voxel must be in [0.002, 0.2] m, got {self.voxel!r}")
+        if (not isinstance(self.extent, tuple) or len(self.extent) != 3
+                or not all(isinstance(e, (int, float)) and math.isfinite(e) and e > 0
+                           for e in self.extent)):
+            raise ValueError(f"GridConfig.extent must be three positive lengths, got "
+                             f"{self.extent!r}")
+        if math.prod(self.shape) > 64_000_000:
+            raise ValueError(f"GridConfig: {self.shape} voxels is too many; use a larger voxel")
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(math.ceil(e / self.voxel - 1e-6)) for e in self.extent)
+
+
+@struct.dataclass
+class VoxelState:
+    """labels: (X, Y, Z) int8 voxel labels; origin: (3,) world position of the grid corner."""
+
+    labels: jax.Array
+    origin: jax.Array
+
+
+def grid_origin(scene, grid: GridConfig):
+    """World position (3,) of the grid's (x-min, y-min, z-min) corner for ``scene``."""
+    lo, hi = scene.shelf_lo, scene.shelf_hi
+    yc = (lo[1] + hi[1]) / 2
+    return jnp.stack([lo[0], yc - grid.extent[1] / 2, lo[2]])
+
+
+def _centers_from_origin(origin, grid: GridConfig):
+    idx = [jnp.arange(n, dtype=jnp.float32) for n in grid.shape]
+    ii, jj, kk = jnp.meshgrid(*idx, indexing="ij")
+    return origin + (jnp.stack([ii, jj, kk], -1) + 0.5) * grid.voxel
+
+
+def voxel_centers(scene, grid: GridConfig | None = None):
+    """World coordinates of every voxel centre, shape ``grid.shape + (3,)``."""
+    grid = GridConfig() if grid is None else grid
+    return _centers_from_origin(grid_origin(scene, grid), grid)
+
+
+def interior_mask(scene, grid: GridConfig | None = None):
+    """(X, Y, Z) bool: voxel centre inside the shelf interior."""
+    grid = GridConfig() if grid is None else grid
+    c = voxel_centers(scene, grid)
+    return jnp.all((c > scene.shelf_lo) & (c < scene.shelf_hi), axis=-1)
+
+
+def init_grid(scene, grid: GridConfig | None = None) -> VoxelState:
+    """Everything inside the interior unknown (0), the rest outside (-1)."""
+    grid = GridConfig() if grid is None else grid
+    labels = jnp.where(interior_mask(scene, grid), UNKNOWN, OUTSIDE).astype(jnp.int8)
+    return VoxelState(labels=labels, origin=grid_origin(scene, grid))
+
+
+def integrate(state: VoxelState, depth, view, cam: CameraConfig, voxel: float) -> VoxelState:
+    """Voxel-centric depth integration (as in TSDF fusion).
+
+    A voxel becomes observed when its centre projects into the image (nearest pixel) and its
+    z-depth is in front of, or within half a voxel of, the depth there (0 = no return = free
+    ray to max range). Within half a voxel of the surface it is occupied, in front of it free.
+    Labels only rise (unknown < free < occupied): observing never removes information.
+    depth: (H, W) z-depth (m); view: (6,).
+    """
+    grid_shape = state.labels.shape
+    grid = GridConfig(voxel=voxel, extent=tuple(n * voxel for n in grid_shape))
+    centers = _centers_from_origin(state.origin, grid)
+    u, v, z = project(centers, view, cam)
+    ui, vi = jnp.round(u).astype(jnp.int32), jnp.round(v).astype(jnp.int32)
+    in_img = (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height) & (z > 1e-3)
+    d = depth[jnp.clip(vi, 0, cam.height - 1), jnp.clip(ui, 0, cam.width - 1)]
+    d = jnp.where(d > 0, d, jnp.inf)
+    half = voxel / 2
+    occupied = in_img & (jnp.abs(z - d) <= half)
+    free = in_img & (z < d - half)
+    obs = jnp.where(occupied, OCCUPIED, jnp.where(free, FREE, UNKNOWN)).astype(jnp.int8)
+    labels = jnp.where(state.labels == OUTSIDE, state.labels, jnp.maximum(state.labels, obs))
+    return state.replace(labels=labels)
+
+
+def coverage(state: VoxelState, roi_mask) -> jax.Array:
+    """Eq. (1): observed ROI voxels over ROI voxels, in [0, 1] (0 for an empty ROI).
+
+    roi_mask: (X, Y, Z) bool; voxels outside the interior never count.
+    """
+    labels = state.labels if isinstance(state, VoxelState) else state
+    roi = jnp.asarray(roi_mask, bool) & (labels != OUTSIDE)
+    n = roi.sum(axis=(-3, -2, -1))
+    seen = (roi & (labels >= FREE)).sum(axis=(-3, -2, -1))
+    return jnp.where(n > 0, seen / jnp.maximum(n, 1), 0.0).astype(jnp.float32)

@@ -7,12 +7,14 @@ largest shelf; smaller shelves mark the rest -1. Axis order (x depth, y width, z
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src import render as render_lib
 from lgas_jax._src.camera import CameraConfig, project
 
 OUTSIDE, UNKNOWN, FREE, OCCUPIED = -1, 0, 1, 2
@@ -44,10 +46,17 @@ class GridConfig:
 
 @struct.dataclass
 class VoxelState:
-    """labels: (X, Y, Z) int8 voxel labels; origin: (3,) world position of the grid corner."""
+    """labels: (X, Y, Z) int8 voxel labels; origin: (3,) world position of the grid corner;
+    voxel: static edge length (m)."""
 
     labels: jax.Array
     origin: jax.Array
+    voxel: float = struct.field(pytree_node=False, default=0.02)
+
+    @property
+    def grid(self) -> GridConfig:
+        return GridConfig(voxel=self.voxel,
+                          extent=tuple(n * self.voxel for n in self.labels.shape[-3:]))
 
 
 def grid_origin(scene, grid: GridConfig):
@@ -80,10 +89,10 @@ def init_grid(scene, grid: GridConfig | None = None) -> VoxelState:
     """Everything inside the interior unknown (0), the rest outside (-1)."""
     grid = GridConfig() if grid is None else grid
     labels = jnp.where(interior_mask(scene, grid), UNKNOWN, OUTSIDE).astype(jnp.int8)
-    return VoxelState(labels=labels, origin=grid_origin(scene, grid))
+    return VoxelState(labels=labels, origin=grid_origin(scene, grid), voxel=grid.voxel)
 
 
-def integrate(state: VoxelState, depth, view, cam: CameraConfig, voxel: float) -> VoxelState:
+def integrate(state: VoxelState, depth, view, cam: CameraConfig) -> VoxelState:
     """Voxel-centric depth integration (as in TSDF fusion).
 
     A voxel becomes observed when its centre projects into the image (nearest pixel) and its
@@ -92,9 +101,8 @@ def integrate(state: VoxelState, depth, view, cam: CameraConfig, voxel: float) -
     Labels only rise (unknown < free < occupied): observing never removes information.
     depth: (H, W) z-depth (m); view: (6,).
     """
-    grid_shape = state.labels.shape
-    grid = GridConfig(voxel=voxel, extent=tuple(n * voxel for n in grid_shape))
-    centers = _centers_from_origin(state.origin, grid)
+    voxel = state.voxel
+    centers = _centers_from_origin(state.origin, state.grid)
     u, v, z = project(centers, view, cam)
     ui, vi = jnp.round(u).astype(jnp.int32), jnp.round(v).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height) & (z > 1e-3)
@@ -118,3 +126,21 @@ def coverage(state: VoxelState, roi_mask) -> jax.Array:
     n = roi.sum(axis=(-3, -2, -1))
     seen = (roi & (labels >= FREE)).sum(axis=(-3, -2, -1))
     return jnp.where(n > 0, seen / jnp.maximum(n, 1), 0.0).astype(jnp.float32)
+
+
+@functools.partial(jax.jit, static_argnames="cam")
+def _observe(scene, state: VoxelState, view, cam: CameraConfig):
+    r = render_lib.render_jit(scene, view, cam)
+    return r, integrate(state, r.depth, view, cam)
+
+
+def observe(scene, state: VoxelState, view, cam: CameraConfig | None = None):
+    """Render ``scene`` from ``view`` (6,) and integrate the depth: -> (Render, VoxelState).
+
+    One scene and one view; vmap it for batches (e.g. ``jax.vmap(observe, (0, 0, 0, None))``).
+    """
+    cam = CameraConfig() if cam is None else cam
+    view = jnp.asarray(view, jnp.float32)
+    if view.shape[-1:] != (6,):
+        raise ValueError(f"view must have shape (6,) (camera position, look-at), got {view.shape}")
+    return _observe(scene, state, view, cam)

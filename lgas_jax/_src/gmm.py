@@ -1,0 +1,349 @@
+"""GMM-MPC viewpoint search (paper §III-D, Alg. 1) and the optimizers it is compared with.
+
+A generic maximiser of a batched ``score_fn: (B, D) -> (B,)`` over a box ``[lower, upper]``.
+ROI-ScoreNet is one score function (viewpoints, D = 6), a synthetic function another (tests).
+
+Choices the paper leaves open (documented here once):
+
+* Fit (Alg. 1 line 10) is ONE EM step of a diagonal Gaussian mixture on the K elites, warm-started
+  from the current mixture: responsibilities from the current weights/means/sigmas (E-step), then
+  weights, means and variances from them (M-step) — the same update as scikit-learn's
+  ``GaussianMixture(covariance_type="diag", max_iter=1)`` warm-started with our parameters. Soft
+  assignment lets an elite between two components pull both, and reduces to hard assignment when
+  components are far apart (the usual case in 6-D). Sigmas are floored at ``min_sigma`` x box width;
+  a component whose elites sum to less than 1e-3 keeps its mean and sigma (its weight falls to ~0).
+* Returned ``elites`` are the K best samples seen over the whole run (uniform stage included),
+  best first; ``best = elites[0]`` is therefore the running best across iterations.
+* Scores that are not finite (NaN, +-inf) count as -inf. A sample is *valid* when its score is
+  finite and ``feasible_fn`` (if given) says True. Ranking is lexicographic: every valid sample
+  beats every invalid one, then higher raw score wins, then the earlier sample (stable). The
+  reported score of an invalid sample is -inf, so ``not isfinite(scores[0])`` flags "nothing
+  feasible was found"; ``best`` is then the infeasible sample with the highest finite score.
+  The Fit uses only valid elites when there is at least one, else all K (to keep moving).
+* Samples are clipped to the box.
+
+Shapes: D search dimensions, N components, K elites, B samples per iteration, S uniform samples.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+_ALIVE = 1e-3  # summed responsibility below which a component "got no elites"
+
+
+@struct.dataclass
+class MPCConfig:
+    """Static sizes of GMM-MPC (Alg. 1). Defaults: the paper's N = 7, predecessor-like budget.
+
+    num_uniform: S uniform samples of the first stage; num_components: N mixture components;
+    iterations: M refinement rounds; num_samples: B samples per round; num_elites: K elites;
+    init_sigma: sigma_0 as a fraction of the box width (per dimension);
+    min_sigma: sigma floor as a fraction of the box width (no collapse, no NaN).
+    """
+
+    num_uniform: int = struct.field(pytree_node=False, default=1000)
+    num_components: int = struct.field(pytree_node=False, default=7)
+    iterations: int = struct.field(pytree_node=False, default=5)
+    num_samples: int = struct.field(pytree_node=False, default=500)
+    num_elites: int = struct.field(pytree_node=False, default=100)
+    init_sigma: float = struct.field(pytree_node=False, default=0.1)
+    min_sigma: float = struct.field(pytree_node=False, default=0.01)
+
+    def __post_init__(self):
+        for name, lo in (("num_uniform", 1), ("num_components", 1), ("iterations", 0),
+                         ("num_samples", 1), ("num_elites", 1)):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not lo <= v <= 10**7:
+                raise ValueError(f"MPCConfig.{name} must be an integer in [{lo}, 1e7], got {v!r}")
+        if self.num_components > self.num_uniform:
+            raise ValueError(f"MPCConfig.num_components ({self.num_components}) must not exceed "
+                             f"num_uniform ({self.num_uniform}): centroids are uniform samples")
+        if self.num_elites > min(self.num_samples, self.num_uniform):
+            raise ValueError(f"MPCConfig.num_elites ({self.num_elites}) must not exceed "
+                             f"num_samples ({self.num_samples}) or num_uniform "
+                             f"({self.num_uniform})")
+        for name in ("init_sigma", "min_sigma"):
+            v = getattr(self, name)
+            if (not isinstance(v, (int, float, np.floating)) or isinstance(v, bool)
+                    or not math.isfinite(v) or not 0 < v <= 10):
+                raise ValueError(f"MPCConfig.{name} must be a finite fraction in (0, 10], got "
+                                 f"{v!r}")
+        if self.min_sigma > self.init_sigma:
+            raise ValueError(f"MPCConfig.min_sigma ({self.min_sigma}) must not exceed init_sigma "
+                             f"({self.init_sigma})")
+
+    @property
+    def budget(self) -> int:
+        """Score evaluations of one run: S + M * B."""
+        return self.num_uniform + self.iterations * self.num_samples
+
+
+@struct.dataclass
+class GMMState:
+    """Search state. lower, upper: (D,) box; means, sigmas: (N, D); weights: (N,) sum 1;
+    elite_x: (K, D) K best samples seen, best first; elite_raw: (K,) their scores (non-finite
+    -> -inf); elite_ok: (K,) bool valid (finite and feasible); cfg: static sizes."""
+
+    lower: jax.Array
+    upper: jax.Array
+    means: jax.Array
+    sigmas: jax.Array
+    weights: jax.Array
+    elite_x: jax.Array
+    elite_raw: jax.Array
+    elite_ok: jax.Array
+    cfg: MPCConfig = struct.field(pytree_node=False, default_factory=MPCConfig)
+
+    @property
+    def sigma_floor(self):
+        """(D,) absolute sigma floor; the 1e-6 keeps zero-width dimensions finite."""
+        return self.cfg.min_sigma * (self.upper - self.lower) + 1e-6
+
+
+# ----------------------------------------------------------------------------- pieces
+
+
+def _sanitize(scores, feasible):
+    """(B,) scores, (B,) bool|None -> raw (non-finite -> -inf), ok (valid)."""
+    scores = jnp.asarray(scores, jnp.float32)
+    finite = jnp.isfinite(scores)
+    ok = finite if feasible is None else finite & jnp.asarray(feasible, bool)
+    return jnp.where(finite, scores, -jnp.inf), ok
+
+
+def _rank(raw, ok):
+    """Indices (B,) that order samples best first: valid before invalid, then by raw score desc,
+    ties by position (stable sort, so the same inputs give the same order)."""
+    idx = jnp.arange(raw.shape[0], dtype=jnp.int32)
+    _, _, order = jax.lax.sort((jnp.where(ok, 0, 1).astype(jnp.int32), -raw, idx),
+                               num_keys=2, is_stable=True)
+    return order
+
+
+def _top(x, raw, ok, k):
+    order = _rank(raw, ok)[:k]
+    return x[order], raw[order], ok[order]
+
+
+def _merge_elites(state: GMMState, x, raw, ok) -> GMMState:
+    """Keep the K best of (archive, new batch): the running best across iterations."""
+    ex, er, eo = _top(jnp.concatenate([state.elite_x, x]), jnp.concatenate([state.elite_raw, raw]),
+                      jnp.concatenate([state.elite_ok, ok]), state.cfg.num_elites)
+    return state.replace(elite_x=ex, elite_raw=er, elite_ok=eo)
+
+
+def uniform_samples(key, lower, upper, n: int):
+    """(n, D) samples uniform in the box (Alg. 1 line 2)."""
+    u = jax.random.uniform(key, (n, lower.shape[0]), jnp.float32)
+    return lower + u * (upper - lower)
+
+
+def em_refit(x, w, means, sigmas, weights, floor):
+    """Fit of Alg. 1 line 10: one EM step of a diagonal GMM on weighted elites.
+
+    x: (K, D) elites; w: (K,) elite weights >= 0 (0 = ignore); means, sigmas: (N, D);
+    weights: (N,) current mixture weights; floor: (D,) sigma floor.
+    Returns new (means (N, D), sigmas (N, D), weights (N,)). Components whose summed
+    responsibility is below 1e-3 keep their mean and sigma; nothing here can produce NaN for
+    finite x and sigmas >= floor > 0.
+    """
+    d = x.shape[-1]
+    z = (x[:, None, :] - means[None]) / sigmas[None]                       # (K, N, D)
+    log_pdf = (-0.5 * jnp.sum(z * z, -1) - jnp.sum(jnp.log(sigmas), -1)[None]
+               - 0.5 * d * math.log(2 * math.pi))                          # (K, N)
+    log_w = jnp.where(weights > 0, jnp.log(jnp.maximum(weights, 1e-30)), -jnp.inf)
+    logp = log_pdf + log_w[None]
+    resp = jnp.exp(logp - jax.nn.logsumexp(logp, axis=1, keepdims=True)) * w[:, None]
+    nk = resp.sum(0)                                                       # (N,)
+    alive = nk > _ALIVE
+    inv = 1.0 / jnp.maximum(nk, _ALIVE)
+    mu = (resp.T @ x) * inv[:, None]
+    var = jnp.einsum("kn,knd->nd", resp, (x[:, None, :] - mu[None]) ** 2) * inv[:, None]
+    sig = jnp.maximum(jnp.sqrt(jnp.maximum(var, 0.0)), floor)
+    new_means = jnp.where(alive[:, None], mu, means)
+    new_sigmas = jnp.where(alive[:, None], sig, sigmas)
+    new_weights = nk / jnp.maximum(nk.sum(), 1e-30)
+    return new_means, new_sigmas, new_weights
+
+
+# ----------------------------------------------------------------------------- init / ask / tell
+
+
+def _score(score_fn, feasible_fn, x):
+    """Call the user functions and check their static output shapes."""
+    s = score_fn(x)
+    if getattr(s, "shape", None) != (x.shape[0],):
+        raise ValueError(f"score_fn must map ({x.shape[0]}, {x.shape[1]}) samples to "
+                         f"({x.shape[0]},) scores, got shape {getattr(s, 'shape', None)}")
+    f = None
+    if feasible_fn is not None:
+        f = feasible_fn(x)
+        if getattr(f, "shape", None) != (x.shape[0],):
+            raise ValueError(f"feasible_fn must map ({x.shape[0]}, {x.shape[1]}) samples to "
+                             f"({x.shape[0]},) bools, got shape {getattr(f, 'shape', None)}")
+    return s, f
+
+
+def init(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None) -> GMMState:
+    """Alg. 1 lines 1-5: S uniform samples, the N best become the centroids, sigma_0 each.
+
+    key: PRNG key; lower, upper: (D,) box; returns a GMMState with uniform weights 1/N.
+    """
+    lower = jnp.asarray(lower, jnp.float32)
+    upper = jnp.asarray(upper, jnp.float32)
+    x = uniform_samples(key, lower, upper, cfg.num_uniform)
+    raw, ok = _sanitize(*_score(score_fn, feasible_fn, x))
+    order = _rank(raw, ok)
+    n, k = cfg.num_components, cfg.num_elites
+    sigma0 = cfg.init_sigma * (upper - lower) + 1e-6
+    return GMMState(lower=lower, upper=upper, means=x[order[:n]],
+                    sigmas=jnp.broadcast_to(sigma0, (n, lower.shape[0])),
+                    weights=jnp.full((n,), 1.0 / n, jnp.float32),
+                    elite_x=x[order[:k]], elite_raw=raw[order[:k]], elite_ok=ok[order[:k]],
+                    cfg=cfg)
+
+
+def ask(key, state: GMMState):
+    """Alg. 1 line 7: (B, D) samples from the mixture (component by weight), clipped to the box."""
+    cfg = state.cfg
+    kc, kn = jax.random.split(key)
+    log_w = jnp.where(state.weights > 0, jnp.log(jnp.maximum(state.weights, 1e-30)), -jnp.inf)
+    comp = jax.random.categorical(kc, log_w, shape=(cfg.num_samples,))
+    eps = jax.random.normal(kn, (cfg.num_samples, state.means.shape[1]), jnp.float32)
+    x = state.means[comp] + state.sigmas[comp] * eps
+    return jnp.clip(x, state.lower, state.upper)
+
+
+def tell(state: GMMState, x, scores, feasible=None) -> GMMState:
+    """Alg. 1 lines 8-10: take the K elites of this batch, refit the mixture, update the archive.
+
+    x: (B, D) samples; scores: (B,) (non-finite -> -inf); feasible: (B,) bool or None.
+    """
+    x = jnp.asarray(x, jnp.float32)
+    finite_x = jnp.all(jnp.isfinite(x), -1)
+    x = jnp.where(finite_x[:, None], x, state.lower)  # a non-finite sample can never be fitted
+    raw, ok = _sanitize(scores, feasible)
+    ok = ok & finite_x
+    ex, _, eo = _top(x, raw, ok, state.cfg.num_elites)
+    w = jnp.where(jnp.any(eo), eo, True).astype(jnp.float32)
+    means, sigmas, weights = em_refit(ex, w, state.means, state.sigmas, state.weights,
+                                      state.sigma_floor)
+    state = state.replace(means=means, sigmas=sigmas, weights=weights)
+    return _merge_elites(state, x, raw, ok)
+
+
+def result(state: GMMState):
+    """-> best (D,), elites (K, D) best first, scores (K,) with -inf for invalid samples."""
+    scores = jnp.where(state.elite_ok, state.elite_raw, -jnp.inf)
+    return state.elite_x[0], state.elite_x, scores
+
+
+# ----------------------------------------------------------------------------- optimizers
+
+
+@functools.partial(jax.jit, static_argnames=("score_fn", "cfg", "feasible_fn"))
+def _mixture_search(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None):
+    """Alg. 1 end to end in one jit: init, then M rounds of ask / score / tell (lax.scan)."""
+    keys = jax.random.split(key, cfg.iterations + 1)
+    state = init(keys[0], score_fn, lower, upper, cfg, feasible_fn)
+
+    def body(state, k):
+        x = ask(k, state)
+        s, f = _score(score_fn, feasible_fn, x)
+        return tell(state, x, s, f), None
+
+    state, _ = jax.lax.scan(body, state, keys[1:])
+    return result(state)
+
+
+@functools.partial(jax.jit, static_argnames=("score_fn", "cfg", "feasible_fn"))
+def _random_search(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None):
+    """Uniform random search with the same budget and batch shapes as Alg. 1 (S + M * B)."""
+    keys = jax.random.split(key, cfg.iterations + 1)
+    state = init(keys[0], score_fn, lower, upper, cfg.replace(num_components=1), feasible_fn)
+
+    def body(state, k):
+        x = uniform_samples(k, state.lower, state.upper, cfg.num_samples)
+        raw, ok = _sanitize(*_score(score_fn, feasible_fn, x))
+        return _merge_elites(state, x, raw, ok), None
+
+    state, _ = jax.lax.scan(body, state, keys[1:])
+    return result(state)
+
+
+def _validate(key, score_fn, lower, upper, cfg, feasible_fn):
+    """Edge checks (shapes always; values when concrete, i.e. not under jit/vmap tracing)."""
+    if not isinstance(cfg, MPCConfig):
+        raise TypeError(f"cfg must be an MPCConfig, got {type(cfg).__name__}")
+    if not callable(score_fn):
+        raise TypeError("score_fn must be callable: (B, D) -> (B,)")
+    if feasible_fn is not None and not callable(feasible_fn):
+        raise TypeError("feasible_fn must be None or callable: (B, D) -> (B,) bool")
+    k_shape = jnp.shape(key)
+    typed = jnp.issubdtype(getattr(key, "dtype", np.float32), jax.dtypes.prng_key)
+    if not ((typed and k_shape == ()) or (not typed and k_shape == (2,))):
+        raise ValueError(f"key must be one PRNG key (jax.random.key or PRNGKey), got shape "
+                         f"{k_shape}; vmap over keys for several")
+    shapes = (jnp.shape(lower), jnp.shape(upper))
+    if len(shapes[0]) != 1 or shapes[0] != shapes[1] or shapes[0][0] < 1:
+        raise ValueError(f"lower and upper must both have shape (D,), D >= 1; got {shapes[0]} "
+                         f"and {shapes[1]}")
+    if not (isinstance(lower, jax.core.Tracer) or isinstance(upper, jax.core.Tracer)):
+        lo, hi = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError(f"lower and upper must be finite, got {lo} and {hi}")
+        if np.any(lo > hi):
+            bad = np.flatnonzero(lo > hi).tolist()
+            raise ValueError(f"lower > upper in dimensions {bad}: {lo[bad]} > {hi[bad]}")
+
+
+def gmm_mpc(key, score_fn, lower, upper, cfg: MPCConfig | None = None, feasible_fn=None):
+    """GMM-MPC (paper Alg. 1): maximise ``score_fn`` over the box ``[lower, upper]``.
+
+    key: PRNG key; score_fn: (B, D) -> (B,) (called with B = S once, then B = num_samples);
+    lower, upper: (D,) box (a dimension with lower == upper is held fixed);
+    feasible_fn: optional (B, D) -> (B,) bool, infeasible samples never win.
+    Returns best (D,), elites (K, D) best first, scores (K,); ``scores[0] == -inf`` flags that
+    no feasible sample was found (``best`` is then the best-scoring infeasible one).
+    Pure and jitted (score_fn / feasible_fn / cfg are static: reuse the same function object to
+    hit the compile cache); vmap it over scenes with a score_fn that closes over per-scene arrays.
+    """
+    cfg = MPCConfig() if cfg is None else cfg
+    _validate(key, score_fn, lower, upper, cfg, feasible_fn)
+    return _mixture_search(key, score_fn, lower, upper, cfg, feasible_fn)
+
+
+def cem_mpc(key, score_fn, lower, upper, cfg: MPCConfig | None = None, feasible_fn=None):
+    """Single diagonal-Gaussian CEM (the predecessor's planner), same budget as ``gmm_mpc``.
+
+    Seeded from the best uniform sample; it is Alg. 1 with N = 1 (the Fit of one component on its
+    elites is the CEM mean/variance update). Same signature and returns as ``gmm_mpc``.
+    """
+    cfg = MPCConfig() if cfg is None else cfg
+    _validate(key, score_fn, lower, upper, cfg, feasible_fn)
+    return _mixture_search(key, score_fn, lower, upper, cfg.replace(num_components=1),
+                           feasible_fn)
+
+
+def random_search(key, score_fn, lower, upper, cfg: MPCConfig | None = None, feasible_fn=None):
+    """Uniform random search over S + M * B samples. Same signature and returns as ``gmm_mpc``."""
+    cfg = MPCConfig() if cfg is None else cfg
+    _validate(key, score_fn, lower, upper, cfg, feasible_fn)
+    return _random_search(key, score_fn, lower, upper, cfg, feasible_fn)
+
+
+REGISTRY = {"gmm": gmm_mpc, "cem": cem_mpc, "random": random_search}
+
+
+def get_optimizer(name: str):
+    """Optimizer by registry name ("gmm", "cem", "random")."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown optimizer {name!r}; choose one of {sorted(REGISTRY)}")
+    return REGISTRY[name]

@@ -1,0 +1,335 @@
+"""ROI-ScoreNet (paper §III-C) and the predecessor's whole-scene ScoreNet (DESIGN §4), flax.linen.
+
+Both predict the coverage ĉ ∈ [0, 1] that observing a viewpoint would reach from belief S^t:
+
+    trunk(grid, roi) -> Z_S (B, latent)      3 × [Conv3d k4 → ReLU → BatchNorm → MaxPool 2],
+                                             16/32/64 channels, 1×1×1 conv to latent_channels,
+                                             flatten, Dense(latent) → ReLU
+    head(Z_S, views, origin) -> ĉ (B,)       pose MLP 9 → 64 → 256 → 512 = Z_v;
+                                             [Z_S, Z_v] (1024) → 256 → 64 → 1 → sigmoid
+
+The trunk does not depend on the viewpoint, so a planner runs it once per step and scores
+thousands of views through the small head (``viewpoint_scorer``); the predecessor reran the whole
+net per candidate. The head has no BatchNorm, so it is a pure function of (Z_S, views).
+
+Input encoding (why): labels are categories, not magnitudes, so S^t enters one-hot as
+[unknown, free, occupied] with "outside" (-1) all zero -- which is also what the convolutions'
+zero padding reads beyond the grid edge, so padding means "not shelf interior". ROI-ScoreNet
+adds the ROI mask (restricted to the interior) as a 4th channel; ScoreNet has 3 channels.
+
+View encoding (why): the world frame moves with the randomised shelf, the grid does not: the
+grid corner ``origin`` (VoxelState.origin) sits at the shelf interior's front-bottom-centre
+minus half the grid width. Positions p, f are taken relative to the grid centre and divided by
+half the largest grid extent (one scale for all axes keeps angles intact), plus the unit viewing
+direction (f - p)/|f - p|: 9 numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import ClassVar
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+FREE_LABELS = (0, 1, 2)  # unknown, free, occupied: the one-hot channels
+
+
+def _positive_ints(name, v, n=None):
+    if (not isinstance(v, tuple) or (n is not None and len(v) != n) or not v
+            or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in v)):
+        raise ValueError(f"NetConfig.{name} must be a tuple of positive ints"
+                         f"{'' if n is None else f' of length {n}'}, got {v!r}")
+
+
+@struct.dataclass
+class NetConfig:
+    """Static architecture. grid_shape: (X, Y, Z) voxels; voxel: edge (m), so that views can be
+    expressed in grid-relative metres; channels: conv block widths; kernel: conv size;
+    latent_channels: 1×1×1 conv width before flattening (keeps the flatten → latent layer, the
+    largest, under the ~10 MB budget); latent: Z_S size; pose_hidden: pose MLP widths (last =
+    Z_v size); head_hidden: head MLP widths before the output; bn_momentum: BatchNorm running
+    average momentum."""
+
+    grid_shape: tuple = struct.field(pytree_node=False, default=(50, 70, 20))
+    voxel: float = struct.field(pytree_node=False, default=0.02)
+    channels: tuple = struct.field(pytree_node=False, default=(16, 32, 64))
+    kernel: int = struct.field(pytree_node=False, default=4)
+    latent_channels: int = struct.field(pytree_node=False, default=16)
+    latent: int = struct.field(pytree_node=False, default=512)
+    pose_hidden: tuple = struct.field(pytree_node=False, default=(64, 256, 512))
+    head_hidden: tuple = struct.field(pytree_node=False, default=(256, 64))
+    bn_momentum: float = struct.field(pytree_node=False, default=0.9)
+
+    def __post_init__(self):
+        _positive_ints("grid_shape", self.grid_shape, 3)
+        for name in ("channels", "pose_hidden", "head_hidden"):
+            _positive_ints(name, getattr(self, name))
+        for name in ("kernel", "latent_channels", "latent"):
+            _positive_ints(name, (getattr(self, name),))
+        if not (isinstance(self.voxel, (int, float)) and math.isfinite(self.voxel)
+                and self.voxel > 0):
+            raise ValueError(f"NetConfig.voxel must be a positive length, got {self.voxel!r}")
+        if not 0.0 < self.bn_momentum < 1.0:
+            raise ValueError(f"NetConfig.bn_momentum must be in (0, 1), got {self.bn_momentum!r}")
+
+    @property
+    def extent(self) -> tuple:
+        return tuple(n * self.voxel for n in self.grid_shape)
+
+    def to_dict(self) -> dict:
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in {
+            "grid_shape": self.grid_shape, "voxel": self.voxel, "channels": self.channels,
+            "kernel": self.kernel, "latent_channels": self.latent_channels,
+            "latent": self.latent, "pose_hidden": self.pose_hidden,
+            "head_hidden": self.head_hidden, "bn_momentum": self.bn_momentum}.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "NetConfig":
+        return cls(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items()})
+
+
+def encode_grid(grid, roi=None):
+    """(..., X, Y, Z) int labels (+ bool ROI) -> (..., X, Y, Z, 3 or 4) float32 channels."""
+    grid = jnp.asarray(grid)
+    chans = [(grid == lab) for lab in FREE_LABELS]
+    if roi is not None:
+        chans.append(jnp.asarray(roi, bool) & (grid >= 0))
+    return jnp.stack(chans, -1).astype(jnp.float32)
+
+
+def encode_views(views, origin, cfg: NetConfig):
+    """(B, 6) world-frame views, (B, 3) grid origins -> (B, 9) grid-relative features."""
+    centre = origin + 0.5 * jnp.asarray(cfg.extent, jnp.float32)
+    scale = 0.5 * max(cfg.extent)
+    p = (views[..., :3] - centre) / scale
+    f = (views[..., 3:] - centre) / scale
+    d = f - p
+    d = d / jnp.maximum(jnp.linalg.norm(d, axis=-1, keepdims=True), 1e-6)
+    return jnp.concatenate([p, f, d], -1)
+
+
+def conv_impl() -> str:
+    """"fold2d" on CPU, "native" elsewhere; LGAS_CONV_IMPL overrides (benchmarks)."""
+    impl = os.environ.get("LGAS_CONV_IMPL") or (
+        "fold2d" if jax.default_backend() == "cpu" else "native")
+    if impl not in ("fold2d", "native"):
+        raise ValueError(f"LGAS_CONV_IMPL must be 'fold2d' or 'native', got {impl!r}")
+    return impl
+
+
+def conv3d_same(x, w, impl: str | None = None):
+    """Stride-1 SAME 3-D convolution: x (B, X, Y, Z, C), w (k, k, k, C, O) -> (B, X, Y, Z, O).
+
+    XLA's CPU backend has no fast 3-D convolution (measured ~6× slower forward, ~15× slower
+    gradient than this), so on CPU the k z-taps are folded into channels and one 2-D
+    convolution over (X, Y) runs with batch B·Z. Same maths, same parameters.
+    """
+    impl = impl or conv_impl()
+    if impl == "native":
+        return jax.lax.conv_general_dilated(x, w, (1, 1, 1), "SAME",
+                                            dimension_numbers=("NDHWC", "DHWIO", "NDHWC"))
+    b, nx, ny, nz, c = x.shape
+    k = w.shape[2]
+    lo = (k - 1) // 2  # XLA's SAME split for an even kernel: less padding in front
+    xp = jnp.pad(x, ((0, 0), (0, 0), (0, 0), (lo, k - 1 - lo), (0, 0)))
+    cols = jnp.stack([xp[:, :, :, dz:dz + nz] for dz in range(k)], -2)  # (B, X, Y, Z, k, C)
+    cols = cols.transpose(0, 3, 1, 2, 4, 5).reshape(b * nz, nx, ny, k * c)
+    y = jax.lax.conv_general_dilated(cols, w.reshape(w.shape[0], w.shape[1], k * c, -1), (1, 1),
+                                     "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
+    return y.reshape(b, nz, nx, ny, -1).transpose(0, 2, 3, 1, 4)
+
+
+class Conv3D(nn.Module):
+    """SAME, stride-1 3-D convolution with bias; params ``kernel`` (k, k, k, C, O), ``bias``."""
+
+    features: int
+    kernel: int
+
+    @nn.compact
+    def __call__(self, x):
+        k = self.kernel
+        w = self.param("kernel", nn.initializers.lecun_normal(), (k, k, k, x.shape[-1],
+                                                                  self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        return conv3d_same(x, w) + bias
+
+
+class _Trunk(nn.Module):
+    cfg: NetConfig
+
+    @nn.compact
+    def __call__(self, x, train: bool):
+        k = self.cfg.kernel
+        for c in self.cfg.channels:
+            x = Conv3D(c, k)(x)
+            x = nn.relu(x)
+            x = nn.BatchNorm(use_running_average=not train, momentum=self.cfg.bn_momentum)(x)
+            # SAME (ceil) pooling so that thin grids (e.g. 20 voxels high, or 6 in tests)
+            # never pool down to zero size
+            x = nn.max_pool(x, (2, 2, 2), strides=(2, 2, 2), padding="SAME")
+        x = nn.Dense(self.cfg.latent_channels)(x)  # 1×1×1 conv
+        x = x.reshape(x.shape[0], -1)
+        return nn.relu(nn.Dense(self.cfg.latent)(x))
+
+
+class _Head(nn.Module):
+    cfg: NetConfig
+
+    @nn.compact
+    def __call__(self, features, view_feats):
+        z = view_feats
+        for w in self.cfg.pose_hidden:
+            z = nn.relu(nn.Dense(w)(z))
+        h = jnp.concatenate([features, z], -1)
+        for w in self.cfg.head_hidden:
+            h = nn.relu(nn.Dense(w)(h))
+        return nn.sigmoid(nn.Dense(1, name="out")(h)[..., 0])
+
+
+class _ScoreNetBase(nn.Module):
+    cfg: NetConfig = NetConfig()
+    use_roi: ClassVar[bool] = True
+
+    def setup(self):
+        self.trunk_net = _Trunk(self.cfg)
+        self.head_net = _Head(self.cfg)
+
+    def _check_grid(self, grid):
+        if tuple(grid.shape[-3:]) != self.cfg.grid_shape:
+            raise ValueError(f"{type(self).__name__}: grid shape {tuple(grid.shape)} does not end "
+                             f"in the net's grid_shape {self.cfg.grid_shape}")
+
+    def trunk(self, grid, roi=None, train: bool = False):
+        """grid (B, X, Y, Z) int8 labels, roi (B, X, Y, Z) bool -> Z_S (B, latent)."""
+        self._check_grid(grid)
+        if self.use_roi:
+            if roi is None or tuple(roi.shape) != tuple(grid.shape):
+                raise ValueError(f"{type(self).__name__} needs an roi of the grid's shape "
+                                 f"{tuple(grid.shape)}, got "
+                                 f"{None if roi is None else tuple(roi.shape)}")
+            x = encode_grid(grid, roi)
+        else:
+            x = encode_grid(grid)
+        return self.trunk_net(x, train)
+
+    def head(self, features, views, origin):
+        """features (B, latent) or (latent,), views (B, 6), origin (B, 3) or (3,) -> ĉ (B,).
+
+        An unbatched feature vector / origin is shared by all views (one belief, many views).
+        """
+        views = jnp.asarray(views, jnp.float32)
+        if views.ndim != 2 or views.shape[-1] != 6:
+            raise ValueError(f"views must be (B, 6), got {views.shape}")
+        b = views.shape[0]
+        features = jnp.broadcast_to(features, (b, self.cfg.latent))
+        origin = jnp.broadcast_to(jnp.asarray(origin, jnp.float32), (b, 3))
+        return self.head_net(features, encode_views(views, origin, self.cfg))
+
+    def __call__(self, grid, roi, views, origin, train: bool = False):
+        """(B, X, Y, Z) grid, roi, (B, 6) views, (B, 3) origins -> (B,) coverage in [0, 1]."""
+        return self.head(self.trunk(grid, roi, train), views, origin)
+
+
+class ROIScoreNet(_ScoreNetBase):
+    """Predicts ROI coverage after a view: inputs S^t (one-hot) + S_ROI, 4 channels."""
+
+    use_roi: ClassVar[bool] = True
+
+
+class ScoreNet(_ScoreNetBase):
+    """Predecessor's whole-scene coverage predictor: S^t only (one-hot, 3 channels)."""
+
+    use_roi: ClassVar[bool] = False
+
+
+NETS = {"roi": ROIScoreNet, "scene": ScoreNet}
+
+
+def make_net(kind: str, cfg: NetConfig | None = None) -> _ScoreNetBase:
+    if kind not in NETS:
+        raise ValueError(f"kind must be one of {sorted(NETS)}, got {kind!r}")
+    return NETS[kind](cfg=NetConfig() if cfg is None else cfg)
+
+
+def init_variables(net: _ScoreNetBase, key):
+    """Fresh {"params", "batch_stats"} for ``net`` (a batch-1 dummy pass)."""
+    shape = (1,) + net.cfg.grid_shape
+    grid = jnp.zeros(shape, jnp.int8)
+    roi = jnp.zeros(shape, bool)
+    return net.init(key, grid, roi, jnp.zeros((1, 6)), jnp.zeros((1, 3)), train=False)
+
+
+def num_params(variables) -> int:
+    return sum(int(np.prod(x.shape)) for x in jax.tree_util.tree_leaves(variables))
+
+
+def _trunk_head(net, variables, grid, roi, views, origin):
+    feats = net.apply(variables, grid, roi, method=type(net).trunk)
+    return net.apply(variables, feats, views, origin, method=type(net).head)
+
+
+_trunk_head = jax.jit(_trunk_head, static_argnums=0)
+
+
+def _labels_origin(grid, origin):
+    if hasattr(grid, "labels") and hasattr(grid, "origin"):  # a VoxelState
+        return grid.labels, grid.origin if origin is None else origin
+    if origin is None:
+        raise ValueError("origin is required with a label array: pass origin= the grid's world "
+                         "corner (VoxelState.origin), or pass the VoxelState itself")
+    return grid, origin
+
+
+def predict_coverage(net, variables, grid, roi, views, origin=None):
+    """Predicted coverage (B,) in [0, 1], BatchNorm in inference mode.
+
+    grid: a VoxelState, or (X, Y, Z) / (B, X, Y, Z) int8 labels with ``origin`` (3,) / (B, 3);
+    roi: bool mask of the grid's shape (None for ScoreNet); views: (B, 6) world frame.
+    One grid with B views runs the trunk once; B grids pair with B views.
+    """
+    labels, origin = _labels_origin(grid, origin)
+    labels = jnp.asarray(labels, jnp.int8)
+    views = jnp.asarray(views, jnp.float32)
+    origin = jnp.asarray(origin, jnp.float32)
+    if labels.ndim not in (3, 4) or views.ndim != 2 or views.shape[1] != 6:
+        raise ValueError(f"need grid (X, Y, Z) or (B, X, Y, Z) and views (B, 6), got grid "
+                         f"{labels.shape}, views {views.shape}")
+    if labels.ndim == 4 and labels.shape[0] != views.shape[0]:
+        raise ValueError(f"{labels.shape[0]} grids but {views.shape[0]} views")
+    if not isinstance(views, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(views))):
+        raise ValueError("views contain non-finite numbers")
+    if net.use_roi:
+        if roi is None:
+            raise ValueError("ROIScoreNet needs an roi mask")
+        roi = jnp.asarray(roi, bool)
+        if roi.shape != labels.shape:
+            raise ValueError(f"roi shape {roi.shape} differs from grid shape {labels.shape}")
+        roi = roi[None] if roi.ndim == 3 else roi
+    else:
+        roi = None  # ScoreNet ignores it
+    labels = labels[None] if labels.ndim == 3 else labels
+    return _trunk_head(net, variables, labels, roi, views, origin)
+
+
+def viewpoint_scorer(net, variables, grid, roi=None, origin=None):
+    """Run the trunk once on one belief; returns ``score_fn(views (B, 6)) -> (B,)`` (jittable),
+    the planner's objective for ``gmm_mpc``."""
+    labels, origin = _labels_origin(grid, origin)
+    labels = jnp.asarray(labels, jnp.int8)
+    if labels.ndim != 3:
+        raise ValueError(f"viewpoint_scorer takes one (X, Y, Z) grid, got {labels.shape}")
+    if net.use_roi and roi is None:
+        raise ValueError("ROIScoreNet needs an roi mask")
+    roi = None if not net.use_roi else jnp.asarray(roi, bool)[None]
+    feats = net.apply(variables, labels[None], roi, method=type(net).trunk)[0]
+    origin = jnp.asarray(origin, jnp.float32)
+
+    def score_fn(views):
+        return net.apply(variables, feats, views, origin, method=type(net).head)
+
+    return score_fn

@@ -1,0 +1,283 @@
+"""Supervised training of ROI-ScoreNet / ScoreNet: Adam, MSE, early stopping, resumable.
+
+A run directory holds ``epoch_XXXX.{msgpack,json}`` (full train state after that epoch, the last
+two kept) and ``best.{msgpack,json}`` (the model with the lowest validation RMSE, with its
+metrics). Shuffling is keyed by (seed, epoch), so a run resumed from an epoch checkpoint makes
+the same updates as an uninterrupted one (on the same device and XLA version); a kill inside an
+epoch repeats that epoch.
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+from tqdm.auto import tqdm
+
+from lgas_jax._src import samples as samples_lib
+from lgas_jax._src.checkpoint import (CheckpointError, read_checkpoint, read_meta,
+                                      restore_into, save_checkpoint, variables_template)
+from lgas_jax._src.nets import NetConfig, init_variables, make_net
+
+TARGETS = {"roi": "coverage", "scene": "scene_coverage"}
+
+
+@struct.dataclass
+class TrainConfig:
+    """lr: Adam step; batch: training batch (last partial batch dropped: static shapes, and
+    BatchNorm needs a real batch); epochs: maximum; patience: epochs without a better
+    validation RMSE before stopping; seed: init and shuffling."""
+
+    lr: float = struct.field(pytree_node=False, default=1e-3)
+    batch: int = struct.field(pytree_node=False, default=64)
+    epochs: int = struct.field(pytree_node=False, default=60)
+    patience: int = struct.field(pytree_node=False, default=8)
+    seed: int = struct.field(pytree_node=False, default=0)
+
+    def __post_init__(self):
+        if not (isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"TrainConfig.lr must be positive, got {self.lr!r}")
+        for name in ("batch", "epochs", "patience"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"TrainConfig.seed must be a non-negative integer, got {self.seed!r}")
+
+    def resume_key(self) -> dict:
+        """Settings a resumed run must share with the original (epochs may grow)."""
+        return {"lr": self.lr, "batch": self.batch, "patience": self.patience, "seed": self.seed}
+
+
+def rankdata(a) -> np.ndarray:
+    """Ranks 1..n with ties given their average rank (as scipy.stats.rankdata)."""
+    a = np.asarray(a, np.float64).ravel()
+    order = np.argsort(a, kind="mergesort")
+    s = a[order]
+    first = np.r_[True, s[1:] != s[:-1]]
+    group = np.cumsum(first) - 1
+    starts = np.r_[np.nonzero(first)[0], len(a)]
+    avg = 0.5 * (starts[:-1] + starts[1:] - 1) + 1
+    ranks = np.empty(len(a))
+    ranks[order] = avg[group]
+    return ranks
+
+
+def spearman(a, b) -> float:
+    """Spearman rank correlation; 0.0 when either side is constant (it ranks nothing)."""
+    ra, rb = rankdata(a), rankdata(b)
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    den = math.sqrt(float((ra * ra).sum() * (rb * rb).sum()))
+    return float((ra * rb).sum() / den) if den > 0 else 0.0
+
+
+def regression_metrics(pred, target, mean_baseline: float | None = None) -> dict:
+    """RMSE and MAE in coverage points (×100), Spearman rank correlation, sample count; with
+    ``mean_baseline`` also the RMSE of always predicting it (the bar to beat)."""
+    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
+    err = pred - target
+    out = {"n": int(len(target)), "rmse_points": 100 * float(np.sqrt(np.mean(err ** 2))),
+           "mae_points": 100 * float(np.mean(np.abs(err))), "spearman": spearman(pred, target)}
+    if mean_baseline is not None:
+        out["mean_baseline_rmse_points"] = 100 * float(
+            np.sqrt(np.mean((target - mean_baseline) ** 2)))
+    return out
+
+
+def _device_data(s: samples_lib.Samples, kind: str, use_roi: bool) -> dict:
+    return {"grid": jnp.asarray(s.grid, jnp.int8),
+            "roi": jnp.asarray(s.roi, bool) if use_roi else None,
+            "view": jnp.asarray(s.view, jnp.float32), "origin": jnp.asarray(s.origin, jnp.float32),
+            "target": jnp.asarray(getattr(s, TARGETS[kind]), jnp.float32)}
+
+
+def _batch(data, idx):
+    return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), data)
+
+
+def _make_fns(net, tx):
+    def loss_fn(params, batch_stats, b):
+        pred, upd = net.apply({"params": params, "batch_stats": batch_stats}, b["grid"], b["roi"],
+                              b["view"], b["origin"], train=True, mutable=["batch_stats"])
+        return jnp.mean((pred - b["target"]) ** 2), upd["batch_stats"]
+
+    def step(params, batch_stats, opt_state, data, idx):
+        (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+            params, batch_stats, _batch(data, idx))
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), batch_stats, opt_state, loss
+
+    def predict(variables, data, idx):
+        b = _batch(data, idx)
+        return net.apply(variables, b["grid"], b["roi"], b["view"], b["origin"], train=False)
+
+    donate = () if jax.default_backend() == "cpu" else (0, 1, 2)  # CPU ignores donation, warns
+    return jax.jit(step, donate_argnums=donate), jax.jit(predict)
+
+
+def predict_all(predict, variables, data, batch: int) -> np.ndarray:
+    """Predictions for every sample of ``data``, in fixed-size batches (one compile)."""
+    n = int(data["target"].shape[0])
+    out = []
+    for start in range(0, n, batch):
+        idx = np.minimum(np.arange(start, start + batch), n - 1).astype(np.int32)
+        out.append(np.asarray(predict(variables, data, jnp.asarray(idx)))[: n - start])
+    return np.concatenate(out)[:n]
+
+
+def _epoch_ckpts(out_dir):
+    found = []
+    for p in glob.glob(os.path.join(out_dir, "epoch_*.json")):
+        m = re.fullmatch(r"epoch_(\d+)\.json", os.path.basename(p))
+        if m:
+            found.append((int(m.group(1)), p[: -len(".json")]))
+    return sorted(found)
+
+
+def _check_samples(s, name, net_cfg):
+    if not isinstance(s, samples_lib.Samples):
+        raise TypeError(f"{name} must be a Samples, got {type(s).__name__}")
+    if tuple(s.grid.shape[1:]) != net_cfg.grid_shape:
+        raise ValueError(f"{name} grids are {tuple(s.grid.shape[1:])}, the net expects "
+                         f"{net_cfg.grid_shape}")
+    return samples_lib.to_numpy(s)
+
+
+def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = TrainConfig(),
+        test=None, data_checksum: str | None = None, extra_meta: dict | None = None,
+        resume: bool = True, progress: bool = True) -> dict:
+    """Train ``kind`` ("roi" | "scene") on Samples ``train``, select on ``val``; returns the
+    best model's metadata (val metrics, and test metrics when ``test`` is given).
+
+    With ``resume`` a run directory that already holds epoch checkpoints continues from the
+    latest (its settings and data checksum must match); without it such a directory is an error.
+    """
+    net = make_net(kind, net_cfg)
+    train, val = _check_samples(train, "train", net_cfg), _check_samples(val, "val", net_cfg)
+    if len(train) < cfg.batch:
+        raise ValueError(f"{len(train)} training samples is fewer than one batch ({cfg.batch})")
+    if len(val) < 1:
+        raise ValueError("the validation set is empty")
+    out_dir = os.fspath(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    tx = optax.adam(cfg.lr)
+    step, predict = _make_fns(net, tx)
+    d_train = _device_data(train, kind, net.use_roi)
+    d_val = _device_data(val, kind, net.use_roi)
+    mean_target = float(np.mean(getattr(train, TARGETS[kind])))
+    base_meta = dict(extra_meta or {}, kind=kind, net_config=net_cfg.to_dict(),
+                     train_config=cfg.resume_key(), data_checksum=data_checksum,
+                     train_mean_target=mean_target)
+
+    key = jax.random.PRNGKey(cfg.seed)
+    variables = init_variables(net, jax.random.fold_in(key, 0))
+    # start at the predict-the-mean baseline: output bias = logit(mean target)
+    m = min(max(mean_target, 0.01), 0.99)
+    variables["params"]["head_net"]["out"]["bias"] = jnp.full((1,), math.log(m / (1 - m)))
+    params, batch_stats = variables["params"], variables["batch_stats"]
+    opt_state = tx.init(params)
+    best = {"params": params, "batch_stats": batch_stats}
+    st = {"epoch": 0, "best_epoch": 0, "best_val_rmse": None, "bad_epochs": 0, "history": [],
+          "stopped_early": False}
+
+    ckpts = _epoch_ckpts(out_dir)
+    if ckpts and not resume:
+        raise CheckpointError(f"{out_dir} already holds a training run; use a new --out or resume")
+    if ckpts:
+        stem = ckpts[-1][1]
+        meta, raw = read_checkpoint(stem)
+        for k in ("kind", "net_config", "train_config", "data_checksum"):
+            if meta.get(k) != base_meta[k]:
+                raise CheckpointError(f"{stem}.json was trained with a different {k} "
+                                      f"({meta.get(k)!r} vs {base_meta[k]!r}); use a new --out")
+        tmpl = {"model": variables_template(net), "best": variables_template(net),
+                "opt_state": jax.eval_shape(tx.init, params)}
+        tree = restore_into(tmpl, raw, stem + ".msgpack")
+        params, batch_stats = tree["model"]["params"], tree["model"]["batch_stats"]
+        opt_state, best = tree["opt_state"], tree["best"]
+        st = {k: meta[k] for k in st}
+
+    def save_best(meta_extra=None):
+        save_checkpoint(os.path.join(out_dir, "best"), best, dict(
+            base_meta, epoch=st["best_epoch"], val=st["history"][st["best_epoch"] - 1]["val"],
+            **(meta_extra or {})))
+
+    if st["best_epoch"]:
+        save_best()  # heals a best.* pair torn by a kill between its two writes
+    shuffle_key = jax.random.fold_in(key, 1)
+    steps = len(train) // cfg.batch
+    bar = tqdm(total=cfg.epochs, initial=min(st["epoch"], cfg.epochs), unit="epoch",
+               desc=f"train {kind}", disable=not progress)
+    while st["epoch"] < cfg.epochs and not st["stopped_early"]:
+        epoch = st["epoch"]
+        perm = np.asarray(jax.random.permutation(jax.random.fold_in(shuffle_key, epoch),
+                                                 len(train))).astype(np.int32)
+        losses = []
+        for s in tqdm(range(steps), leave=False, desc=f"epoch {epoch + 1}", disable=not progress):
+            params, batch_stats, opt_state, loss = step(
+                params, batch_stats, opt_state, d_train,
+                jnp.asarray(perm[s * cfg.batch:(s + 1) * cfg.batch]))
+            losses.append(loss)
+        variables = {"params": params, "batch_stats": batch_stats}
+        pred = predict_all(predict, variables, d_val, cfg.batch)
+        val_m = regression_metrics(pred, getattr(val, TARGETS[kind]), mean_target)
+        st["epoch"] = epoch + 1
+        st["history"].append({"epoch": epoch + 1, "val": val_m,
+                              "train_rmse_points": 100 * float(np.sqrt(np.mean(
+                                  np.asarray(jax.device_get(losses)))))})
+        if st["best_val_rmse"] is None or val_m["rmse_points"] < st["best_val_rmse"]:
+            st.update(best_epoch=epoch + 1, best_val_rmse=val_m["rmse_points"], bad_epochs=0)
+            best = jax.device_get(variables)
+            improved = True
+        else:
+            st["bad_epochs"] += 1
+            improved = False
+        st["stopped_early"] = st["bad_epochs"] >= cfg.patience
+        stem = os.path.join(out_dir, f"epoch_{epoch + 1:04d}")
+        save_checkpoint(stem, {"model": variables, "best": best, "opt_state": opt_state},
+                        dict(base_meta, **st), type_="train_state")
+        if improved:
+            save_best()
+        for _, old in _epoch_ckpts(out_dir)[:-2]:  # keep the last two epoch checkpoints
+            for ext in (".json", ".msgpack"):  # json first: an orphan msgpack is never read
+                if os.path.exists(old + ext):
+                    os.unlink(old + ext)
+        bar.update(1)
+        bar.set_postfix(val_rmse=f"{val_m['rmse_points']:.2f}", rho=f"{val_m['spearman']:.3f}",
+                        best=st["best_epoch"])
+    bar.close()
+    if not st["best_epoch"]:
+        raise ValueError("no epoch was trained (epochs must exceed the resumed epoch)")
+    extra = {"epochs_run": st["epoch"], "stopped_early": st["stopped_early"]}
+    if test is not None:
+        test = _check_samples(test, "test", net_cfg)
+        d_test = _device_data(test, kind, net.use_roi)
+        pred = predict_all(predict, best, d_test, cfg.batch)
+        extra["test"] = regression_metrics(pred, getattr(test, TARGETS[kind]), mean_target)
+    save_best(extra)
+    return read_meta(os.path.join(out_dir, "best"))
+
+
+def train_from_dir(data_dir, out_dir, kind: str, cfg: TrainConfig = TrainConfig(),
+                   net_overrides: dict | None = None, **kw) -> dict:
+    """Load the train/val/test splits of a dataset directory and ``fit``; the net's grid shape
+    and voxel come from the dataset manifest, other NetConfig fields from ``net_overrides``."""
+    if kind not in TARGETS:
+        raise ValueError(f"kind must be one of {sorted(TARGETS)}, got {kind!r}")
+    manifest = samples_lib.load_manifest(data_dir)
+    net_cfg = NetConfig(**dict(net_overrides or {}, grid_shape=tuple(manifest["grid_shape"]),
+                               voxel=float(manifest["config"]["voxel"])))
+    splits = {k: samples_lib.load_split(data_dir, k) for k in samples_lib.SPLITS}
+    return fit(splits["train"], splits["val"], out_dir, kind, net_cfg, cfg, test=splits["test"],
+               data_checksum=samples_lib.manifest_checksum(data_dir), **kw)
+
+
+__all__ = ["TrainConfig", "fit", "train_from_dir", "regression_metrics", "spearman",
+           "rankdata", "predict_all"]

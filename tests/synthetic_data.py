@@ -80,3 +80,8 @@ def make_synthetic(key, n: int, shape=SMALL_GRID, voxel: float = SMALL_VOXEL,
                    coverage=a["coverage"].astype(np.float32),
                    scene_coverage=a["scene_coverage"].astype(np.float32),
                    scene_id=a["scene_id"].astype(np.int32), origin=a["origin"].astype(np.float32))
+
+
+# A small architecture for CPU tests: two conv blocks keep 3 x 4 x 2 cells of the small grid.
+TINY_NET = dict(grid_shape=SMALL_GRID, voxel=SMALL_VOXEL, channels=(8, 16), latent_channels=8,
+                latent=64, pose_hidden=(32, 64), head_hidden=(64, 16))

@@ -66,7 +66,7 @@ def npz_bytes(arrays: dict) -> bytes:
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = 0o644 << 16
             with zf.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(arrays[name]),
+                np.lib.format.write_array(f, np.asarray(arrays[name]),
                                           allow_pickle=False)
     return buf.getvalue()
 

@@ -212,11 +212,14 @@ def init(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None) -> GMMSt
 
 def ask(key, state: GMMState):
     """Alg. 1 line 7: (B, D) samples from the mixture (component by weight), clipped to the box."""
-    cfg = state.cfg
-    kc, kn = jax.random.split(key)
-    log_w = jnp.where(state.weights > 0, jnp.log(jnp.maximum(state.weights, 1e-30)), -jnp.inf)
-    comp = jax.random.categorical(kc, log_w, shape=(cfg.num_samples,))
-    eps = jax.random.normal(kn, (cfg.num_samples, state.means.shape[1]), jnp.float32)
+    n, d = state.cfg.num_samples, state.means.shape[1]
+    # One uniform draw serves both the component (inverse CDF of the weights) and the normal
+    # noise (inverse erf): a single threefry call keeps the jitted program small to compile.
+    u = jax.random.uniform(key, (n, d + 1), jnp.float32)
+    cdf = jnp.cumsum(state.weights)
+    comp = jnp.minimum(jnp.sum(cdf[None, :] <= u[:, :1] * cdf[-1], -1), cdf.shape[0] - 1)
+    eps = math.sqrt(2.0) * jax.scipy.special.erfinv(jnp.clip(2.0 * u[:, 1:] - 1.0,
+                                                             -1 + 1e-7, 1 - 1e-7))
     x = state.means[comp] + state.sigmas[comp] * eps
     return jnp.clip(x, state.lower, state.upper)
 

@@ -26,6 +26,7 @@ direction (f - p)/|f - p|: 9 numbers.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from typing import ClassVar
@@ -257,7 +258,12 @@ def make_net(kind: str, cfg: NetConfig | None = None) -> _ScoreNetBase:
 
 
 def init_variables(net: _ScoreNetBase, key):
-    """Fresh {"params", "batch_stats"} for ``net`` (a batch-1 dummy pass)."""
+    """Fresh {"params", "batch_stats"} for ``net`` (a batch-1 dummy pass, one compile)."""
+    return _init_variables(net, key)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _init_variables(net, key):
     shape = (1,) + net.cfg.grid_shape
     grid = jnp.zeros(shape, jnp.int8)
     roi = jnp.zeros(shape, bool)

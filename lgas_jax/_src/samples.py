@@ -147,6 +147,12 @@ def read_shard(path, sha256: str | None = None) -> Samples:
         raise DatasetError(f"shard {path} is corrupted or truncated: its sha256 does not match "
                            f"the manifest ({len(data)} bytes); delete it and rerun generation "
                            f"to rebuild it")
+    return shard_from_bytes(data, path)
+
+
+def shard_from_bytes(data: bytes, name: str = "<bytes>") -> Samples:
+    """Decode ``shard_bytes`` output; DatasetError naming ``name`` if it is damaged."""
+    path = name
     try:
         z = fileio.load_npz_bytes(data)
         if int(z["format_version"]) != _VERSION:

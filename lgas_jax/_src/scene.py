@@ -346,3 +346,40 @@ def shelf_boxes(scene: Scene):
 
 
 SHELF_PART_NAMES = ("shelf_bottom", "shelf_top", "shelf_left", "shelf_right", "shelf_back")
+
+
+_ARRAY_FIELDS = ("shelf_lo", "shelf_hi", "obj_size", "obj_pos", "obj_quat", "obj_rgb", "obj_item",
+                 "obj_color", "obj_lying", "active")
+
+
+def scene_to_dict(scene: Scene) -> dict:
+    """A JSON-ready dict of one scene (``scene_from_dict`` inverts it exactly)."""
+    if scene.batch_shape:
+        raise ValueError("scene_to_dict takes one scene; index the batch first")
+    d = {k: np.asarray(getattr(scene, k)).tolist() for k in _ARRAY_FIELDS}
+    d.update(slot_types=list(scene.slot_types), board=scene.board)
+    return d
+
+
+def scene_from_dict(d: dict) -> Scene:
+    """Inverse of ``scene_to_dict``; raises ValueError naming a missing or malformed field."""
+    dtypes = dict(obj_item=jnp.int32, obj_color=jnp.int32, obj_lying=bool, active=bool)
+    try:
+        arrays = {k: jnp.asarray(np.asarray(d[k], dtypes.get(k, np.float32))) for k in _ARRAY_FIELDS}
+        slot_types, board = tuple(int(t) for t in d["slot_types"]), float(d["board"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"not a scene dict: {e!r}") from None
+    k = len(slot_types)
+    for name in _ARRAY_FIELDS[2:]:
+        if arrays[name].shape[:1] != (k,):
+            raise ValueError(f"scene field {name} has shape {arrays[name].shape}, expected {k} slots")
+    return Scene(**arrays, slot_types=slot_types, board=board)
+
+
+def default_scene() -> Scene:
+    """The fixed scene of ``lgas demo``: shipped with the package (lgas_jax/assets)."""
+    import json
+    from importlib import resources
+
+    text = resources.files("lgas_jax").joinpath("assets/default_scene.json").read_text()
+    return scene_from_dict(json.loads(text))

@@ -9,6 +9,7 @@ epoch repeats that epoch.
 
 from __future__ import annotations
 
+import functools
 import glob
 import math
 import os
@@ -98,28 +99,38 @@ def _device_data(s: samples_lib.Samples, kind: str, use_roi: bool) -> dict:
             "target": jnp.asarray(getattr(s, TARGETS[kind]), jnp.float32)}
 
 
-def _batch(data, idx):
+@jax.jit
+def gather(data, idx):
+    """The batch ``idx`` (B,) of device-resident ``data``; a separate jit so that the train
+    step's compile does not depend on the dataset size."""
     return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), data)
 
 
-def _make_fns(net, tx):
+@functools.lru_cache(maxsize=16)
+def make_step_fns(net, lr: float):
+    """(tx, step, predict) for ``net``; cached so that repeated fits reuse the compiles.
+
+    step(params, batch_stats, opt_state, batch) -> (params, batch_stats, opt_state, loss);
+    predict(variables, batch) -> (B,) with BatchNorm in inference mode.
+    """
+    tx = optax.adam(lr)
+
     def loss_fn(params, batch_stats, b):
         pred, upd = net.apply({"params": params, "batch_stats": batch_stats}, b["grid"], b["roi"],
                               b["view"], b["origin"], train=True, mutable=["batch_stats"])
         return jnp.mean((pred - b["target"]) ** 2), upd["batch_stats"]
 
-    def step(params, batch_stats, opt_state, data, idx):
+    def step(params, batch_stats, opt_state, b):
         (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(
-            params, batch_stats, _batch(data, idx))
+            params, batch_stats, b)
         updates, opt_state = tx.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), batch_stats, opt_state, loss
 
-    def predict(variables, data, idx):
-        b = _batch(data, idx)
+    def predict(variables, b):
         return net.apply(variables, b["grid"], b["roi"], b["view"], b["origin"], train=False)
 
     donate = () if jax.default_backend() == "cpu" else (0, 1, 2)  # CPU ignores donation, warns
-    return jax.jit(step, donate_argnums=donate), jax.jit(predict)
+    return tx, jax.jit(step, donate_argnums=donate), jax.jit(predict)
 
 
 def predict_all(predict, variables, data, batch: int) -> np.ndarray:
@@ -128,7 +139,7 @@ def predict_all(predict, variables, data, batch: int) -> np.ndarray:
     out = []
     for start in range(0, n, batch):
         idx = np.minimum(np.arange(start, start + batch), n - 1).astype(np.int32)
-        out.append(np.asarray(predict(variables, data, jnp.asarray(idx)))[: n - start])
+        out.append(np.asarray(predict(variables, gather(data, jnp.asarray(idx))))[: n - start])
     return np.concatenate(out)[:n]
 
 
@@ -167,8 +178,7 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         raise ValueError("the validation set is empty")
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
-    tx = optax.adam(cfg.lr)
-    step, predict = _make_fns(net, tx)
+    tx, step, predict = make_step_fns(net, float(cfg.lr))
     d_train = _device_data(train, kind, net.use_roi)
     d_val = _device_data(val, kind, net.use_roi)
     mean_target = float(np.mean(getattr(train, TARGETS[kind])))
@@ -180,10 +190,12 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
     variables = init_variables(net, jax.random.fold_in(key, 0))
     # start at the predict-the-mean baseline: output bias = logit(mean target)
     m = min(max(mean_target, 0.01), 0.99)
-    variables["params"]["head_net"]["out"]["bias"] = jnp.full((1,), math.log(m / (1 - m)))
+    variables["params"]["head_net"]["out"]["bias"] = jnp.full((1,), math.log(m / (1 - m)),
+                                                              jnp.float32)
     params, batch_stats = variables["params"], variables["batch_stats"]
     opt_state = tx.init(params)
-    best = {"params": params, "batch_stats": batch_stats}
+    best = jax.device_get({"params": params, "batch_stats": batch_stats})  # host copy: the
+    # device buffers of params are donated to the first step on accelerators
     st = {"epoch": 0, "best_epoch": 0, "best_val_rmse": None, "bad_epochs": 0, "history": [],
           "stopped_early": False}
 
@@ -222,8 +234,8 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         losses = []
         for s in tqdm(range(steps), leave=False, desc=f"epoch {epoch + 1}", disable=not progress):
             params, batch_stats, opt_state, loss = step(
-                params, batch_stats, opt_state, d_train,
-                jnp.asarray(perm[s * cfg.batch:(s + 1) * cfg.batch]))
+                params, batch_stats, opt_state,
+                gather(d_train, jnp.asarray(perm[s * cfg.batch:(s + 1) * cfg.batch])))
             losses.append(loss)
         variables = {"params": params, "batch_stats": batch_stats}
         pred = predict_all(predict, variables, d_val, cfg.batch)
@@ -272,8 +284,12 @@ def train_from_dir(data_dir, out_dir, kind: str, cfg: TrainConfig = TrainConfig(
     if kind not in TARGETS:
         raise ValueError(f"kind must be one of {sorted(TARGETS)}, got {kind!r}")
     manifest = samples_lib.load_manifest(data_dir)
-    net_cfg = NetConfig(**dict(net_overrides or {}, grid_shape=tuple(manifest["grid_shape"]),
-                               voxel=float(manifest["config"]["voxel"])))
+    over = {k: (tuple(v) if isinstance(v, list) else v) for k, v in (net_overrides or {}).items()}
+    try:
+        net_cfg = NetConfig(**dict(over, grid_shape=tuple(manifest["grid_shape"]),
+                                   voxel=float(manifest["config"]["voxel"])))
+    except TypeError as e:
+        raise ValueError(f"bad NetConfig overrides {sorted(over)}: {e}") from e
     splits = {k: samples_lib.load_split(data_dir, k) for k in samples_lib.SPLITS}
     return fit(splits["train"], splits["val"], out_dir, kind, net_cfg, cfg, test=splits["test"],
                data_checksum=samples_lib.manifest_checksum(data_dir), **kw)

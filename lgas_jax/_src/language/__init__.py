@@ -11,11 +11,12 @@ from lgas_jax._src.language.ground import describable_slots, describe, ground, s
 from lgas_jax._src.language.lexicon import DIRECTION_AXIS, DIRECTION_SIGN, DIRECTIONS
 from lgas_jax._src.language.parse import MAX_PROMPT_CHARS, Command, parse_prompt, parse_prompts
 from lgas_jax._src.language.prompts import DIRECTION_FORMS, TEMPLATES, make_prompt
-from lgas_jax._src.language.roi import Roi, roi_box, roi_for, roi_from_prompt, roi_mask
+from lgas_jax._src.language.roi import (
+    Roi, roi_box, roi_for, roi_from_prompt, roi_mask, roi_nonempty)
 
 __all__ = [
     "Command", "DIRECTIONS", "DIRECTION_AXIS", "DIRECTION_FORMS", "DIRECTION_SIGN",
     "MAX_PROMPT_CHARS", "PromptError", "Roi", "TEMPLATES", "describable_slots", "describe",
     "ground", "make_prompt", "parse_prompt", "parse_prompts", "roi_box", "roi_for",
-    "roi_from_prompt", "roi_mask", "scene_vocabulary",
+    "roi_from_prompt", "roi_mask", "roi_nonempty", "scene_vocabulary",
 ]

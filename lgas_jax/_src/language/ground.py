@@ -173,7 +173,7 @@ def ground(scene, anchor, *, strict: bool = False) -> int:
         raise PromptError("The scene has no objects to look from.", "empty_scene")
     if not words:
         raise PromptError("No object named. Say which object to look from, e.g. "
-                          f"\"behind the {_example(scene, objs)}\".", "no_anchor")
+                          f"\"behind the {_example(objs)}\".", "no_anchor")
     unknown = [w for w in words if not any(
         _fits(r, o) for r in _readings(w, True) for o in objs)]
     if unknown:
@@ -182,7 +182,7 @@ def ground(scene, anchor, *, strict: bool = False) -> int:
             listed += f' (in "{phrase}")'
         raise PromptError(
             f"Nothing in the scene matches {listed}. The scene has "
-            f"{summary(objs)}. Name one of these, e.g. \"behind the {_example(scene, objs)}\".",
+            f"{summary(objs)}. Name one of these, e.g. \"behind the {_example(objs)}\".",
             "unknown_object", words=tuple(unknown))
     for interp in _interpretations(words):
         cands = _match(objs, interp, strict)
@@ -191,13 +191,14 @@ def ground(scene, anchor, *, strict: bool = False) -> int:
     if len(cands) == 1:
         return cands[0].slot
     if not cands:
-        fits = [f'"{w}" fits {summary([o for o in objs if any(_fits(r, o) for r in _readings(w, True))])}'
-                for w in words if _readings(w, True)[0][0] not in ("ignore", "size")]
+        fitting = lambda w: [o for o in objs if any(_fits(r, o) for r in _readings(w, True))]
+        fits = [f'"{w}" fits {summary(fitting(w))}' for w in words
+                if _readings(w, True)[0][0] not in ("ignore", "size")]
         raise PromptError(
             f"No single object is \"{phrase}\": {'; '.join(fits) or 'the size words fit none'}. "
-            f"Describe one object of the scene, e.g. \"behind the {_example(scene, objs)}\".",
+            f"Describe one object of the scene, e.g. \"behind the {_example(objs)}\".",
             "no_match", words=words)
-    names = [_describe_or_slot(scene, objs, o.slot) for o in cands]
+    names = [_describe_or_slot(objs, o.slot) for o in cands]
     raise PromptError(
         f"\"{phrase}\" is ambiguous: it could be {', '.join(names[:-1])} or {names[-1]}. Say "
         f"which one (colour, size or name).", "ambiguous", candidates=[o.slot for o in cands])
@@ -227,7 +228,7 @@ def _describe(objs, slot: int) -> str | None:
     return None
 
 
-def _describe_or_slot(scene, objs, slot) -> str:
+def _describe_or_slot(objs, slot) -> str:
     d = _describe(objs, slot)
     o = next(o for o in objs if o.slot == slot)
     return d or f"the {o.color} {o.item.name} in slot {slot}"
@@ -277,7 +278,7 @@ def summary(objs) -> str:
     return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
 
 
-def _example(scene, objs) -> str:
+def _example(objs) -> str:
     for o in objs:
         d = _describe(objs, o.slot)
         if d:

@@ -45,7 +45,7 @@ DIRECTION_PHRASE = {"left": "to the left of", "right": "to the right of", "behin
 DIRECTION_PREFIX = frozenset({"to", "on", "at", "in", "towards", "toward", "from"})
 DIRECTION_SUFFIX_1 = frozenset({"hand"})
 DIRECTION_SUFFIX_2 = frozenset({"side", "sides", "part", "end"})
-DIRECTION_SUFFIX_3 = frozenset({"of", "from", "to"})
+DIRECTION_SUFFIX_3 = frozenset({"of", "from"})
 # "right" is an intensifier before another direction ("right behind", "right in front of").
 INTENSIFIER_NEXT = frozenset({"next", "beside", "by", "there", "here", "now", "away", "above",
                               "below", "under", "over", "near", "at", "into", "inside"})

@@ -5,7 +5,7 @@ the direction is the token whose synonyms include a directional word. We keep th
 trained pipeline and repair its known slips with the lexicon (the small English model tags
 "can" in "the Pringles can" as a modal verb, and may cut a noun phrase short). The rule-based
 fallback finds the same noun phrases lexically: runs of object words, closed by function words.
-Both then pick the phrase with the same preferences (``_choose``), so both read a prompt alike.
+Both then pick the phrase with the same preferences (``anchor.choose``): they read prompts alike.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import dataclasses
 import unicodedata
 
 from lgas_jax._src.language import backends, lexicon as lx
+from lgas_jax._src.language.anchor import choose, classes, parsed_phrases, runs, trim
 from lgas_jax._src.language.errors import PromptError
 
 MAX_PROMPT_CHARS = 1000
@@ -143,110 +144,14 @@ def _direction(toks, text: str):
         f"{lx.DIRECTION_HINT} it, e.g. {EXAMPLE}.", "no_direction")
 
 
-# ---- anchor phrase ---------------------------------------------------------------------------
-def _classes(toks, claimed, vocab) -> list[str]:
-    """Per token: 'punct', 'claimed' (direction), 'det', 'mod' (ignorable adjective),
-    'stop' (function word, pronoun, region noun, number), 'vocab' (object word), 'word'
-    (unknown word: maybe an object we do not know, reported by the grounding)."""
-    out = []
-    for j, t in enumerate(toks):
-        w = lx.singular(t.norm, vocab)
-        if t.punct:
-            c = "punct"
-        elif j in claimed:
-            c = "claimed"
-        elif w == "can":
-            # "the can", "red can", "Pringles can" are the noun; "I can see", "Can you" the verb
-            prev = toks[j - 1].norm if j else ""
-            c = "vocab" if prev in lx.DETERMINERS or lx.singular(prev, vocab) in vocab else "stop"
-        elif w in lx.DETERMINERS:
-            c = "det"
-        elif w in vocab:
-            c = "vocab"
-        elif w in lx.MODIFIERS:
-            c = "mod"
-        elif (w in lx.PRONOUNS or w in lx.FUNCTION_WORDS or w in lx.REGION_NOUNS
-              or not any(ch.isalpha() for ch in w)):
-            c = "stop"
-        else:
-            c = "word"
-        out.append(c)
-    return out
-
-
-def _runs(cls) -> list[list[int]]:
-    """Fallback noun phrases: maximal runs of object/unknown words and modifiers, cut after
-    the last object noun when there is one ("the red can quickly" -> "red can")."""
-    runs, cur = [], []
-    for j, c in enumerate(cls + ["punct"]):
-        if c in ("vocab", "word", "mod"):
-            cur.append(j)
-        elif cur:
-            runs.append(cur)
-            cur = []
-    return [r for r in runs if any(cls[j] != "mod" for j in r)]
-
-
-def _trim(run, toks, cls, vocab):
-    nouns = [k for k, j in enumerate(run) if cls[j] == "vocab"
-             and lx.singular(toks[j].norm, vocab) in lx.NOUN_VOCABULARY | (vocab - lx.OBJECT_VOCABULARY)]
-    return run[: nouns[-1] + 1] if nouns else run
-
-
-def _parsed_phrases(toks, cls, vocab) -> list[list[int]]:
-    """Trained pipeline: the phrase of each pobj/dobj head (paper), then of other nouns, each
-    grown over adjacent object words the parser left out ("the Pringles" + "can")."""
-    pos = {t.i: j for j, t in enumerate(toks)}
-    heads = [j for j, t in enumerate(toks) if t.dep in ("pobj", "dobj") and cls[j] in ("vocab", "word")]
-    heads += [j for j, t in enumerate(toks) if t.pos in ("NOUN", "PROPN") and j not in heads
-              and cls[j] in ("vocab", "word")]
-    phrases = []
-    for h in heads:
-        left = pos.get(toks[h].left_edge, h)
-        a = h
-        while a > 0 and (cls[a - 1] == "vocab" or (a - 1 >= left and cls[a - 1] in ("word", "mod"))):
-            a -= 1
-        b = h + 1
-        while b < len(toks) and cls[b] == "vocab":
-            b += 1
-        phrase = list(range(a, b))
-        if phrase not in phrases:
-            phrases.append(phrase)
-    return phrases
-
-
-def _choose(phrases, spans, cls):
-    """The anchor among candidate phrases. Preference: the phrase right after a direction
-    phrase ("behind [the] X"), then the first object phrase after it, then the nearest object
-    phrase before it ("the red can; what is behind it?"), then any phrase after, then before."""
-    if not phrases:
-        return None
-    has_vocab = lambda p: any(cls[j] == "vocab" for j in p)
-    for a, b, _ in spans:
-        j = b
-        while j < len(cls) and cls[j] in ("det", "mod"):
-            j += 1
-        for p in phrases:
-            if p[0] <= j <= p[-1] and p[-1] >= b:
-                return p
-    first, last = min(s[0] for s in spans), max(s[1] for s in spans)
-    after = sorted((p for p in phrases if p[0] >= last), key=lambda p: p[0])
-    before = sorted((p for p in phrases if p[-1] < first), key=lambda p: -p[-1])
-    for group in ([p for p in after if has_vocab(p)], [p for p in before if has_vocab(p)],
-                  after, before, phrases):
-        if group:
-            return group[0]
-    return None
-
-
 def _command(toks, text, backend, vocab) -> Command:
     direction, spans = _direction(toks, text)
     claimed = {j for a, b, _ in spans for j in range(a, b)}
-    cls = _classes(toks, claimed, vocab)
-    lexical = [_trim(r, toks, cls, vocab) for r in _runs(cls)]
-    phrase = _choose(lexical, spans, cls)
+    cls = classes(toks, claimed, vocab)
+    lexical = [trim(r, toks, cls, vocab) for r in runs(cls)]
+    phrase = choose(lexical, spans, cls)
     if backend == "spacy":
-        parsed = _choose(_parsed_phrases(toks, cls, vocab), spans, cls)
+        parsed = choose(parsed_phrases(toks, cls, vocab), spans, cls)
         # keep the parse unless it found no object word and the lexicon did
         if parsed is not None and (phrase is None or any(cls[j] == "vocab" for j in parsed)
                                    or not any(cls[j] == "vocab" for j in phrase)):

@@ -11,8 +11,10 @@ import jax
 import numpy as np
 
 from lgas_jax._src.language import lexicon as lx
-from lgas_jax._src.language.ground import describable_slots
 from lgas_jax._src.language.errors import PromptError
+from lgas_jax._src.language.ground import describable_slots
+from lgas_jax._src.language.roi import roi_nonempty
+from lgas_jax._src.voxels import GridConfig
 
 # Phrasings that take the anchor right after them ("... {where} the red box").
 DIRECTION_FORMS: dict[str, tuple[str, ...]] = {
@@ -58,28 +60,37 @@ def _fill(template: str, where: str, obj: str) -> str:
                            WHERE=where.upper(), OBJ=obj.upper())
 
 
-def make_prompt(key, scene, *, template: int | None = None, slots=None):
+def make_prompt(key, scene, *, template: int | None = None, slots=None,
+                grid: GridConfig | None = None):
     """A random prompt for ONE scene: (text, anchor slot, direction name). Same key, same output.
 
-    template: force one index of TEMPLATES (corpus tests); slots: restrict the anchor to these
-    slots (e.g. those with a non-empty ROI). Only objects with an unambiguous ``describe`` are
-    anchors. Raises PromptError('indescribable') when no allowed object can be described.
+    Only objects with an unambiguous ``describe`` are anchors. template: force one index of
+    TEMPLATES (corpus tests); slots: restrict the anchor to these slots; grid: draw only
+    (anchor, direction) pairs whose ROI on this grid is not empty (data generation).
+    Raises PromptError('indescribable') when no allowed object can be described.
     """
     named = describable_slots(scene)
     if slots is not None:
         allowed = {int(s) for s in np.asarray(slots).ravel()}
         named = {k: v for k, v in named.items() if k in allowed}
-    if not named:
-        raise PromptError("No object of the scene can be described unambiguously (allowed "
-                          f"slots: {slots if slots is not None else 'all active'}).",
-                          "indescribable")
     if template is not None and not (isinstance(template, (int, np.integer))
                                      and 0 <= template < len(TEMPLATES)):
         raise ValueError(f"template must be an index in [0, {len(TEMPLATES)}), got {template!r}")
+    if grid is None:
+        pairs = [(k, d) for k in sorted(named) for d in lx.DIRECTIONS]
+    else:
+        ok = np.asarray(roi_nonempty(scene, grid))
+        pairs = [(k, d) for k in sorted(named) for i, d in enumerate(lx.DIRECTIONS) if ok[k, i]]
+    if not pairs:
+        raise PromptError("No object of the scene can be described unambiguously with a "
+                          f"non-empty ROI (allowed slots: "
+                          f"{slots if slots is not None else 'all active'}).", "indescribable")
     rng = _rng(key)
-    order = sorted(named)
-    slot = order[int(rng.integers(len(order)))]
-    direction = lx.DIRECTIONS[int(rng.integers(len(lx.DIRECTIONS)))]
+    # slot first, then direction: every describable anchor is equally likely (paper §IV)
+    anchors = sorted({k for k, _ in pairs})
+    slot = anchors[int(rng.integers(len(anchors)))]
+    dirs = [d for k, d in pairs if k == slot]
+    direction = dirs[int(rng.integers(len(dirs)))]
     tpl = int(rng.integers(len(TEMPLATES))) if template is None else int(template)
     forms = DIRECTION_FORMS[direction]
     where = forms[int(rng.integers(len(forms)))]

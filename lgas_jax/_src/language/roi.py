@@ -96,6 +96,23 @@ def _box_and_mask(scene, anchor, direction_index, offset, grid):
     return box, roi_mask(scene, box, grid)
 
 
+@functools.partial(jax.jit, static_argnames=("grid",))
+def roi_nonempty(scene, grid: GridConfig):
+    """(K, D) bool: whether the ROI of slot k along direction d holds any interior voxel.
+
+    For data generation and ``make_prompt(grid=...)``: draw only (anchor, direction) pairs
+    whose ROI is not empty. Pure JAX; inactive slots come out False.
+    """
+    dirs = jnp.arange(len(DIRECTIONS))
+
+    def one(k, d):
+        return roi_mask(scene, roi_box(scene, k, d), grid).any()
+
+    pairs = jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None))(
+        jnp.arange(scene.obj_pos.shape[0]), dirs)
+    return pairs & jnp.asarray(scene.active, bool)[:, None]
+
+
 def roi_for(scene, anchor: int, direction: str, grid: GridConfig | None = None,
             offset: float = 0.0) -> Roi:
     """The Roi of a known anchor slot and direction name; PromptError if it is empty."""
@@ -120,9 +137,9 @@ def roi_for(scene, anchor: int, direction: str, grid: GridConfig | None = None,
         axis = lx.DIRECTION_AXIS[DIRECTIONS.index(direction)]
         room = float(np.abs(np.asarray(box[1, axis] - box[0, axis])))
         raise PromptError(
-            f"The ROI {lx.DIRECTION_PHRASE[direction]} {name} is empty: only {100 * room:.1f} cm of shelf lie "
-            f"that way, less than one {100 * grid.voxel:.0f} cm voxel. Choose another direction "
-            "or another object.", "empty_roi", candidates=[anchor])
+            f"The ROI {lx.DIRECTION_PHRASE[direction]} {name} is empty: only {100 * room:.1f} cm "
+            f"of shelf lie that way and no centre of a {100 * grid.voxel:g} cm voxel falls in it. "
+            "Choose another direction or another object.", "empty_roi", candidates=[anchor])
     return Roi(box=box, mask=mask, anchor=int(anchor), direction=direction)
 
 

@@ -1,0 +1,53 @@
+"""Command line for training a scorer: ``python train/train_scorenet.py`` (and ``lgas train``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+
+from lgas_jax._src.training import TrainConfig, train_from_dir
+
+
+def build_parser(prog: str = "train_scorenet.py") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description=(
+        "Train ROI-ScoreNet (--kind roi, target: ROI coverage) or ScoreNet (--kind scene, "
+        "target: whole-interior coverage) on a dataset made by generate_dataset. Resumes from "
+        "the latest epoch checkpoint in --out; the best model is OUT/best.msgpack + best.json."))
+    p.add_argument("--data", required=True, help="dataset directory (with manifest.json)")
+    p.add_argument("--kind", choices=("roi", "scene"), default="roi")
+    p.add_argument("--out", required=True, help="run directory for checkpoints")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--epochs", type=int, default=TrainConfig.epochs)
+    p.add_argument("--batch", type=int, default=TrainConfig.batch)
+    p.add_argument("--lr", type=float, default=TrainConfig.lr)
+    p.add_argument("--patience", type=int, default=TrainConfig.patience,
+                   help="stop after this many epochs without a better validation RMSE")
+    p.add_argument("--net", default=None, metavar="JSON",
+                   help='NetConfig overrides as JSON, e.g. \'{"channels": [8, 16]}\' (grid '
+                        'shape and voxel always come from the dataset)')
+    p.add_argument("--no-resume", action="store_true",
+                   help="refuse to continue a run found in --out (default: resume it)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return p
+
+
+def main(argv=None, prog: str = "train/train_scorenet.py") -> dict:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser(prog).parse_args(argv)
+    try:
+        cfg = TrainConfig(lr=args.lr, batch=args.batch, epochs=args.epochs,
+                          patience=args.patience, seed=args.seed)
+        overrides = json.loads(args.net) if args.net else None
+        if overrides is not None and not isinstance(overrides, dict):
+            raise ValueError("--net must be a JSON object")
+    except ValueError as e:
+        build_parser(prog).error(str(e))
+    meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
+                          extra_meta={"command": shlex.join(["python", prog] + argv)},
+                          resume=not args.no_resume, progress=not args.no_progress)
+    summary = {k: meta.get(k) for k in ("kind", "epoch", "epochs_run", "stopped_early", "val",
+                                        "test", "data_checksum")}
+    print(json.dumps(summary, indent=1))
+    return meta

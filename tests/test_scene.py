@@ -1,0 +1,125 @@
+"""Scene sampler: paper ranges, determinism, batching, placement, invalid configs."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lgas_jax._src import catalog
+from lgas_jax._src.mjcf import scene_to_mjcf
+from lgas_jax._src.scene import (SHELF_PART_NAMES, SceneConfig, default_scene, sample_scene,
+                                 sample_scenes, scene_from_dict, scene_to_dict)
+
+
+def test_paper_ranges(scenes):
+    size = np.asarray(scenes.shelf_hi - scenes.shelf_lo)
+    lo = np.asarray(scenes.shelf_lo)
+    assert np.all((size[:, 0] >= 0.50) & (size[:, 0] <= 1.00))  # depth
+    assert np.all((size[:, 1] >= 0.70) & (size[:, 1] <= 1.40))  # width
+    assert np.all((size[:, 2] >= 0.25) & (size[:, 2] <= 0.40))  # height
+    assert np.all((lo[:, 0] >= 0.30) & (lo[:, 0] <= 0.70))  # front face from the base
+    assert np.all((lo[:, 2] >= 0.30) & (lo[:, 2] <= 0.60))  # bottom above the floor
+    n = np.asarray(scenes.active.sum(-1))
+    assert np.all((n >= 10) & (n <= 20))
+    assert np.asarray(scenes.obj_lying)[np.asarray(scenes.active)].mean() > 0.05
+
+
+def test_same_key_same_scene_and_batch_equals_loop(scenes):
+    keys = jax.random.split(jax.random.PRNGKey(20261213), 20)
+    for i in (0, 7, 19):
+        one = sample_scene(keys[i])
+        for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(scenes[i])):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    other = sample_scene(keys[1])
+    assert not np.allclose(np.asarray(other.obj_pos), np.asarray(scenes[0].obj_pos))
+
+
+def test_objects_inside_and_not_interpenetrating(scenes):
+    """MuJoCo's own collision detection on the export finds no object-object penetration."""
+    for i in range(scenes.active.shape[0]):
+        s = scenes[i]
+        m = mujoco.MjModel.from_xml_string(scene_to_mjcf(s))
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        for c in d.contact[: d.ncon]:
+            n1, n2 = m.geom(c.geom1).name, m.geom(c.geom2).name
+            assert c.dist > -2e-4, f"scene {i}: {n1} penetrates {n2} by {-c.dist:.4f} m"
+        from lgas_jax._src.physics import contained
+        assert bool(contained(s, tol=1e-4))
+
+
+def test_large_objects_toward_the_front(scenes):
+    large = catalog.catalog_tables()["large"][np.asarray(scenes.obj_item)]
+    act = np.asarray(scenes.active)
+    rel = (np.asarray(scenes.obj_pos[..., 0]) - np.asarray(scenes.shelf_lo[:, None, 0])) / \
+        np.asarray(scenes.shelf_hi[:, None, 0] - scenes.shelf_lo[:, None, 0])
+    assert rel[act & large].mean() < rel[act & ~large].mean() - 0.1
+
+
+def test_catalog_has_what_the_paper_needs():
+    shapes = {it.shape for it in catalog.CATALOG}
+    colors = {c for it in catalog.CATALOG for c in it.colors}
+    assert "cylinder" in shapes and {"pink", "purple", "green"} <= colors
+    assert {True, False} == {it.large for it in catalog.CATALOG}
+    assert len({it.name for it in catalog.CATALOG}) == len(catalog.CATALOG)
+
+
+def test_default_scene_is_fixed_and_round_trips():
+    s = default_scene()
+    assert int(s.active.sum()) == 20
+    again = scene_from_dict(scene_to_dict(s))
+    for a, b in zip(jax.tree_util.tree_leaves(s), jax.tree_util.tree_leaves(again)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_mjcf_names_and_geometry():
+    s = default_scene()
+    m = mujoco.MjModel.from_xml_string(scene_to_mjcf(s))
+    names = {m.geom(i).name for i in range(m.ngeom)}
+    assert set(SHELF_PART_NAMES) <= names
+    for k in np.flatnonzero(np.asarray(s.active)):
+        g = m.geom(f"obj_{k}")
+        np.testing.assert_allclose(g.size[:2], np.asarray(s.obj_size[k])[:2] *
+                                   (np.array([1, 0]) if s.slot_types[k] == catalog.SPHERE else 1),
+                                   atol=1e-6)
+        d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(d.geom_xpos[g.id], np.asarray(s.obj_pos[k]), atol=1e-6)
+
+
+_FIELDS = ["shelf_width", "shelf_height", "shelf_depth", "shelf_distance", "shelf_elevation"]
+
+
+@settings(max_examples=40, deadline=None)
+@given(field=st.sampled_from(_FIELDS),
+       bad=st.sampled_from([(-0.5, 1.0), (0.0, 1.0), (math.nan, 1.0), (1.0, math.inf),
+                            (1.2, 0.8), (1.0,), "wide"]))
+def test_invalid_ranges_raise_naming_the_field(field, bad):
+    with pytest.raises(ValueError, match=field):
+        SceneConfig(**{field: bad})
+
+
+@pytest.mark.parametrize("n, why", [((0, 5), "num_objects"), ((5, 2), "num_objects"),
+                                    ((10, 60), "num_objects"), ((1.5, 3), "num_objects")])
+def test_invalid_object_counts(n, why):
+    with pytest.raises(ValueError, match=why):
+        SceneConfig(num_objects=n)
+
+
+def test_more_objects_than_fit_on_the_floor():
+    with pytest.raises(ValueError, match="num_objects"):
+        SceneConfig(num_objects=(20, 24), shelf_width=(0.3, 0.3), shelf_depth=(0.3, 0.3),
+                    shelf_height=(0.25, 0.4))
+
+
+def test_small_config_samples():
+    cfg = SceneConfig(num_objects=(3, 3))
+    s = sample_scenes(jax.random.PRNGKey(1), cfg, 4)
+    assert np.all(np.asarray(s.active.sum(-1)) == 3)
+    with pytest.raises(ValueError):
+        sample_scenes(jax.random.PRNGKey(1), cfg, 0)

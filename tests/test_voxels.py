@@ -1,0 +1,123 @@
+"""Voxel belief: closed-form cases, monotone integration, coverage (eq. 1), batching."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lgas_jax._src import catalog
+from lgas_jax._src.camera import CameraConfig, project
+from lgas_jax._src.scene import make_scene
+from lgas_jax._src.views import initial_viewpoint, sample_feasible_views
+from lgas_jax._src.voxels import (FREE, OCCUPIED, OUTSIDE, UNKNOWN, GridConfig, coverage,
+                                  init_grid, interior_mask, observe, voxel_centers)
+
+CAM = CameraConfig(width=160, height=90)
+LO, HI = (0.5, -0.4, 0.5), (1.1, 0.4, 0.8)
+
+
+def _shelf(objects=None):
+    """A 0.6 x 0.8 x 0.3 m shelf; with no objects, one parked inactive slot."""
+    if objects:
+        return make_scene(LO, HI, objects)
+    s = make_scene(LO, HI, [dict(type=catalog.SPHERE, size=(0.01, 0, 0), pos=(0, 5, -5))])
+    return s.with_active([False])
+
+
+def test_grid_layout():
+    s = _shelf()
+    g = GridConfig()
+    assert g.shape == (50, 70, 20)
+    c = np.asarray(voxel_centers(s, g))
+    assert c.shape == (50, 70, 20, 3)
+    np.testing.assert_allclose(c[0, 0, 0], [0.51, -0.69, 0.51], atol=1e-6)
+    labels = np.asarray(init_grid(s, g).labels)
+    inside = np.all((c > LO) & (c < HI), -1)
+    np.testing.assert_array_equal(labels == UNKNOWN, inside)
+    np.testing.assert_array_equal(labels == OUTSIDE, ~inside)
+    assert inside.sum() == 30 * 40 * 15
+
+
+def test_wall_across_the_opening_gives_zero_coverage():
+    wall = dict(type=catalog.BOX, size=(0.005, 0.6, 0.3), pos=(LO[0] - 0.03, 0.0, 0.65))
+    s = _shelf([wall])
+    state = init_grid(s)
+    _, after = observe(s, state, initial_viewpoint(s), CAM)
+    assert float(coverage(after, interior_mask(s))) == 0.0
+    assert int((np.asarray(after.labels) >= FREE).sum()) == 0
+
+
+def test_empty_shelf_head_on_observes_the_frustum():
+    """Every interior voxel whose centre projects into the image is seen (the opening and the
+    interior form one convex box, so nothing occludes it); occupied ones hug the boards."""
+    s = _shelf()
+    view = initial_viewpoint(s)
+    r, after = observe(s, init_grid(s), view, CAM)
+    labels = np.asarray(after.labels)
+    c = np.asarray(voxel_centers(s), np.float64).reshape(-1, 3)
+    # independent projection in NumPy
+    from lgas_jax._src.camera import look_at_rotation
+    rot = np.asarray(look_at_rotation(view), np.float64)
+    pc = (c - np.asarray(view[:3], np.float64)) @ rot
+    u = CAM.fx * pc[:, 0] / pc[:, 2] + CAM.cx
+    v = CAM.fy * pc[:, 1] / pc[:, 2] + CAM.cy
+    ui, vi = np.round(u), np.round(v)
+    in_img = (pc[:, 2] > 0) & (ui >= 0) & (ui < CAM.width) & (vi >= 0) & (vi < CAM.height)
+    inside = np.asarray(interior_mask(s)).ravel()
+    expected = (in_img & inside).reshape(labels.shape)
+    np.testing.assert_array_equal(labels >= FREE, expected)
+    assert 0.2 < expected.sum() / inside.sum() < 0.95
+    occ = (labels == OCCUPIED).reshape(-1)
+    gap = np.min(np.concatenate([c - np.asarray(LO), np.asarray(HI) - c], 1), 1)
+    assert occ.sum() > 100
+    assert gap[occ].max() <= 1.5 * 0.02 + 1e-6
+
+
+def test_observe_never_removes_information(scenes):
+    s = scenes[3]
+    state = init_grid(s)
+    views, ok = sample_feasible_views(jax.random.PRNGKey(5), s, state, 5)
+    prev = np.asarray(state.labels)
+    for v in views:
+        _, state = observe(s, state, v, CAM)
+        now = np.asarray(state.labels)
+        assert np.all(now >= prev)
+        np.testing.assert_array_equal(now == OUTSIDE, prev == OUTSIDE)
+        prev = now
+    # removing an object and looking again reveals more, never less
+    k = int(np.flatnonzero(np.asarray(s.active))[0])
+    _, again = observe(s.with_active(np.asarray(s.active) & (np.arange(s.num_slots) != k)),
+                       state, views[0], CAM)
+    assert np.all(np.asarray(again.labels) >= prev)
+
+
+def test_batch_equals_loop(scenes):
+    batch = scenes[:3]
+    states = jax.vmap(init_grid)(batch)
+    views = jax.vmap(initial_viewpoint)(batch)
+    rb, sb = jax.vmap(observe, in_axes=(0, 0, 0, None))(batch, states, views, CAM)
+    for i in range(3):
+        r, st1 = observe(batch[i], init_grid(batch[i]), views[i], CAM)
+        np.testing.assert_array_equal(np.asarray(sb.labels[i]), np.asarray(st1.labels))
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), p_roi=st.floats(0.0, 1.0))
+def test_coverage_is_a_fraction(seed, p_roi):
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(-1, 3, size=(6, 7, 5)).astype(np.int8)
+    roi = rng.random((6, 7, 5)) < p_roi
+    c = float(coverage(jnp.asarray(labels), jnp.asarray(roi)))
+    assert 0.0 <= c <= 1.0
+    valid = roi & (labels >= 0)
+    expect = (valid & (labels >= 1)).sum() / valid.sum() if valid.sum() else 0.0
+    assert abs(c - expect) < 1e-6
+
+
+@pytest.mark.parametrize("kw", [dict(voxel=0.0), dict(voxel=float("nan")), dict(voxel=-0.02),
+                                dict(extent=(1.0, -1.0, 0.4)), dict(extent=(1.0, 1.0))])
+def test_invalid_grid_config(kw):
+    with pytest.raises(ValueError, match="GridConfig"):
+        GridConfig(**kw)

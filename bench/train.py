@@ -25,6 +25,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from flax import serialization  # noqa: E402
 
+from lgas_jax._src.fileio import atomic_write_json  # noqa: E402
 from lgas_jax._src.nets import NetConfig, conv_impl, init_variables, make_net, num_params  # noqa
 from lgas_jax._src.training import gather, make_step_fns  # noqa: E402
 
@@ -84,9 +85,7 @@ def main(argv=None):
         "weights_bytes": len(serialization.to_bytes(variables)), "steps": a.steps,
         "repeats": a.repeats,
         "results": [bench_batch(a.kind, cfg, b, a.steps, a.repeats, a.seed) for b in a.batches]}
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    with open(a.out, "w") as f:
-        json.dump(result, f, indent=1)
+    atomic_write_json(a.out, result)
     print(json.dumps(result, indent=1))
     return result
 

@@ -1,0 +1,19 @@
+"""lgas_jax: language-guided active sensing of confined, cluttered shelves, in JAX.
+
+The public API; the implementation lives in ``lgas_jax._src``. spaCy is imported only by the
+language functions, so the numeric core imports on a host without it.
+"""
+
+from lgas_jax._src.camera import CameraConfig, camera_pose, camera_rays, look_at_rotation, project
+from lgas_jax._src.catalog import CATALOG, COLOR_NAMES, Item
+from lgas_jax._src.mjcf import scene_to_mjcf
+from lgas_jax._src.physics import SettleReport, settle_mjx, settle_mujoco, to_mjx, world_poses
+from lgas_jax._src.render import Render, render
+from lgas_jax._src.scene import (Scene, SceneConfig, default_scene, make_scene, sample_scene,
+                                 sample_scenes)
+from lgas_jax._src.views import (ViewConfig, feasible, initial_viewpoint, sample_feasible_views,
+                                 search_bounds)
+from lgas_jax._src.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
+                                  interior_mask, observe, voxel_centers)
+
+__version__ = "0.1.0"

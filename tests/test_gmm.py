@@ -25,6 +25,7 @@ PEAK_C = jnp.asarray([[0.2, 0.8, 0.2, 0.8, 0.2, 0.8], [0.5] * 6,
                       [0.8, 0.2, 0.8, 0.2, 0.8, 0.2], [0.8, 0.8, 0.2, 0.2, 0.8, 0.8]], jnp.float32)
 PEAK_H = jnp.asarray([1.0, 0.8, 0.8, 0.8], jnp.float32)
 PEAK_W = 0.2
+ASK, TELL = jax.jit(gmm.ask), jax.jit(gmm.tell)  # compiled once for every SMALL-sized state
 
 
 def peaks(x, centres=PEAK_C):
@@ -85,7 +86,8 @@ def _scenario_feasible(x, sid):
 
 
 def _scenario_box(sid):
-    return LO.at[2].set(jnp.where(sid == 4, 0.25, 0.0)), HI.at[2].set(jnp.where(sid == 4, 0.25, 1.0))
+    lo = LO.at[2].set(jnp.where(sid == 4, 0.25, 0.0))
+    return lo, HI.at[2].set(jnp.where(sid == 4, 0.25, 1.0))
 
 
 @pytest.mark.parametrize("name", sorted(REGISTRY))
@@ -124,23 +126,16 @@ def test_mixture_state_stays_finite_under_degenerate_scores():
            lambda x: jnp.full(x.shape[0], -jnp.inf))
     hi = HI.at[1].set(0.0)  # and a zero-width dimension
 
-    @jax.jit
-    def states(key):
-        keys = jax.random.split(key, SMALL.iterations + 1)
-        out = []
-        for fn in fns:
-            st = gmm.init(keys[0], fn, LO, hi, SMALL)
-            for k in keys[1:]:
-                x = gmm.ask(k, st)
-                st = gmm.tell(st, x, fn(x))
-                out.append(st)
-        return out
-
-    for st in states(jax.random.key(3)):
-        for a in (st.means, st.sigmas, st.weights):
-            assert np.all(np.isfinite(a))
-        assert np.all(st.sigmas >= st.sigma_floor * (1 - 1e-6))
-        np.testing.assert_allclose(st.weights.sum(), 1.0, rtol=1e-5)
+    keys = jax.random.split(jax.random.key(3), SMALL.iterations + 1)
+    for fn in fns:
+        st = jax.jit(lambda k, fn=fn: gmm.init(k, fn, LO, hi, SMALL))(keys[0])
+        for k in keys[1:]:
+            x = ASK(k, st)
+            st = TELL(st, x, fn(x))
+            for a in (st.means, st.sigmas, st.weights):
+                assert np.all(np.isfinite(a))
+            assert np.all(st.sigmas >= st.sigma_floor * (1 - 1e-6))
+            np.testing.assert_allclose(st.weights.sum(), 1.0, rtol=1e-5)
 
 
 def test_ask_samples_the_mixture():
@@ -148,7 +143,7 @@ def test_ask_samples_the_mixture():
     st = st.replace(means=jnp.asarray([[-50.0] * D, [0.0] * D, [50.0] * D, [20.0] * D]),
                     sigmas=jnp.ones((4, D)), weights=jnp.asarray([0.0, 0.25, 0.0, 0.75]),
                     cfg=SMALL.replace(num_samples=20000))
-    x = np.asarray(jax.jit(gmm.ask)(jax.random.key(1), st))
+    x = np.asarray(ASK(jax.random.key(1), st))
     comp = np.argmin(((x[:, None] - np.asarray(st.means)[None]) ** 2).sum(-1), 1)
     np.testing.assert_allclose(np.bincount(comp, minlength=4) / len(x), [0, 0.25, 0, 0.75],
                                atol=0.015)
@@ -190,16 +185,12 @@ def test_same_key_same_result_and_ask_tell_equivalence():
         np.testing.assert_array_equal(u, v)
     assert not np.array_equal(a[1], c[1])
     # The evosax-style loop gives the same answer as the fused call.
-    @jax.jit
-    def loop(key):
-        keys = jax.random.split(key, SMALL.iterations + 1)
-        st = gmm.init(keys[0], peaks, LO, HI, SMALL)
-        for k in keys[1:]:
-            x = gmm.ask(k, st)
-            st = gmm.tell(st, x, peaks(x))
-        return gmm.result(st)
-
-    for u, v in zip(loop(key), a):
+    keys = jax.random.split(key, SMALL.iterations + 1)
+    st = jax.jit(lambda k: gmm.init(k, peaks, LO, HI, SMALL))(keys[0])
+    for k in keys[1:]:
+        x = ASK(k, st)
+        st = TELL(st, x, peaks(x))
+    for u, v in zip(gmm.result(st), a):
         np.testing.assert_allclose(u, v, rtol=1e-6, atol=1e-7)
 
 

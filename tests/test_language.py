@@ -119,7 +119,8 @@ def test_make_prompt_is_deterministic_and_unambiguous(corpus):
     ("right in front of the sphere please", "front", ("sphere",)),
     ("what's left of the mug", "left", ("mug",)),
     ("The black marker is in the way. What is behind it?", "behind", ("black", "marker")),
-    ("Is anything hidden right behind the tall white bottle?", "behind", ("tall", "white", "bottle")),
+    ("Is anything hidden right behind the tall white bottle?", "behind",
+     ("tall", "white", "bottle")),
     ("What can I see to the left of the orange orange?", "left", ("orange", "orange")),
     ("Show me the region on the right side of the cup quickly!", "right", ("cup",)),
 ])
@@ -259,7 +260,8 @@ _WORDS = sorted(lexicon.OBJECT_VOCABULARY) + [
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=st.one_of(st.text(max_size=300),
                       st.lists(st.sampled_from(_WORDS), max_size=12).map(" ".join)))
 def test_arbitrary_text_gives_roi_or_prompt_error(hand_scene, backend, text):

@@ -98,11 +98,11 @@ def test_conv_fold2d_matches_native():
 @pytest.mark.parametrize("kind", ["roi", "scene"])
 def test_default_weights_under_10mb(kind):
     net = nets.make_net(kind)
-    shapes = jax.eval_shape(lambda: nets.init_variables(net, jax.random.PRNGKey(0)))
-    zeros = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
-    size = len(serialization.to_bytes(zeros))
+    v = nets.init_variables(net, jax.random.PRNGKey(0))
+    size = len(serialization.to_bytes(v))
     assert 1e6 < size < 10e6, size
-    assert shapes["params"]["head_net"]["Dense_3"]["kernel"].shape == (1024, 256)  # [Z_S, Z_v]
+    assert all(x.dtype == jnp.float32 for x in jax.tree_util.tree_leaves(v))
+    assert v["params"]["head_net"]["Dense_3"]["kernel"].shape == (1024, 256)  # [Z_S, Z_v]
 
 
 def test_default_grid_forward():

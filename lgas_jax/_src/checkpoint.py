@@ -20,7 +20,7 @@ import numpy as np
 from flax import serialization
 
 from lgas_jax._src import fileio
-from lgas_jax._src.nets import NetConfig, init_variables, make_net
+from lgas_jax._src.nets import NetConfig, make_net, variables_shapes
 
 _FORMAT, _VERSION = "lgas-checkpoint", 1
 WEIGHT_FILES = {"roi": "roi_scorenet", "scene": "scorenet"}
@@ -117,7 +117,7 @@ def net_from_meta(meta: dict, name: str):
 
 
 def variables_template(net):
-    return jax.eval_shape(lambda: init_variables(net, jax.random.PRNGKey(0)))
+    return variables_shapes(net)
 
 
 def load_checkpoint(path):

@@ -169,7 +169,8 @@ def em_refit(x, w, means, sigmas, weights, floor):
     sig = jnp.maximum(jnp.sqrt(jnp.maximum(var, 0.0)), floor)
     new_means = jnp.where(alive[:, None], mu, means)
     new_sigmas = jnp.where(alive[:, None], sig, sigmas)
-    new_weights = nk / jnp.maximum(nk.sum(), 1e-30)
+    total = nk.sum()  # all elites weighted 0: nothing to learn, keep the weights
+    new_weights = jnp.where(total > _ALIVE, nk / jnp.maximum(total, 1e-30), weights)
     return new_means, new_sigmas, new_weights
 
 
@@ -196,6 +197,7 @@ def init(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None) -> GMMSt
 
     key: PRNG key; lower, upper: (D,) box; returns a GMMState with uniform weights 1/N.
     """
+    _validate(key, score_fn, lower, upper, cfg, feasible_fn)
     lower = jnp.asarray(lower, jnp.float32)
     upper = jnp.asarray(upper, jnp.float32)
     x = uniform_samples(key, lower, upper, cfg.num_uniform)
@@ -230,10 +232,16 @@ def tell(state: GMMState, x, scores, feasible=None) -> GMMState:
     x: (B, D) samples; scores: (B,) (non-finite -> -inf); feasible: (B,) bool or None.
     """
     x = jnp.asarray(x, jnp.float32)
+    b, d = x.shape[0], state.means.shape[1]
+    if x.shape != (b, d) or b < 1 or jnp.shape(scores) != (b,) or (
+            feasible is not None and jnp.shape(feasible) != (b,)):
+        raise ValueError(f"tell expects x (B, {d}), scores (B,) and feasible (B,) or None with "
+                         f"B >= 1; got {x.shape}, {jnp.shape(scores)}, "
+                         f"{None if feasible is None else jnp.shape(feasible)}")
     finite_x = jnp.all(jnp.isfinite(x), -1)
     x = jnp.where(finite_x[:, None], x, state.lower)  # a non-finite sample can never be fitted
     raw, ok = _sanitize(scores, feasible)
-    ok = ok & finite_x
+    raw, ok = jnp.where(finite_x, raw, -jnp.inf), ok & finite_x
     ex, _, eo = _top(x, raw, ok, state.cfg.num_elites)
     w = jnp.where(jnp.any(eo), eo, True).astype(jnp.float32)
     means, sigmas, weights = em_refit(ex, w, state.means, state.sigmas, state.weights,
@@ -320,6 +328,7 @@ def gmm_mpc(key, score_fn, lower, upper, cfg: MPCConfig | None = None, feasible_
     """
     cfg = MPCConfig() if cfg is None else cfg
     _validate(key, score_fn, lower, upper, cfg, feasible_fn)
+    lower, upper = jnp.asarray(lower, jnp.float32), jnp.asarray(upper, jnp.float32)
     return _mixture_search(key, score_fn, lower, upper, cfg, feasible_fn)
 
 
@@ -331,6 +340,7 @@ def cem_mpc(key, score_fn, lower, upper, cfg: MPCConfig | None = None, feasible_
     """
     cfg = MPCConfig() if cfg is None else cfg
     _validate(key, score_fn, lower, upper, cfg, feasible_fn)
+    lower, upper = jnp.asarray(lower, jnp.float32), jnp.asarray(upper, jnp.float32)
     return _mixture_search(key, score_fn, lower, upper, cfg.replace(num_components=1),
                            feasible_fn)
 
@@ -339,6 +349,7 @@ def random_search(key, score_fn, lower, upper, cfg: MPCConfig | None = None, fea
     """Uniform random search over S + M * B samples. Same signature and returns as ``gmm_mpc``."""
     cfg = MPCConfig() if cfg is None else cfg
     _validate(key, score_fn, lower, upper, cfg, feasible_fn)
+    lower, upper = jnp.asarray(lower, jnp.float32), jnp.asarray(upper, jnp.float32)
     return _random_search(key, score_fn, lower, upper, cfg, feasible_fn)
 
 

@@ -257,17 +257,46 @@ def make_net(kind: str, cfg: NetConfig | None = None) -> _ScoreNetBase:
     return NETS[kind](cfg=NetConfig() if cfg is None else cfg)
 
 
-def init_variables(net: _ScoreNetBase, key):
-    """Fresh {"params", "batch_stats"} for ``net`` (a batch-1 dummy pass, one compile)."""
-    return _init_variables(net, key)
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _init_variables(net, key):
+def _abstract_init(net, key):
     shape = (1,) + net.cfg.grid_shape
     grid = jnp.zeros(shape, jnp.int8)
     roi = jnp.zeros(shape, bool)
     return net.init(key, grid, roi, jnp.zeros((1, 6)), jnp.zeros((1, 3)), train=False)
+
+
+def variables_shapes(net: _ScoreNetBase):
+    """The variables' structure as ShapeDtypeStructs (no compute)."""
+    return jax.eval_shape(functools.partial(_abstract_init, net), jax.random.PRNGKey(0))
+
+
+def init_variables(net: _ScoreNetBase, key):
+    """Fresh {"params", "batch_stats"} for ``net``, deterministic in ``key``.
+
+    The structure comes from flax (``eval_shape`` of ``net.init``, nothing compiled); the
+    values are drawn with NumPy from the key's bits, following flax's defaults: kernels
+    LeCun-normal (truncated at 2 sigma, fan-in = all axes but the last), biases and BatchNorm
+    shifts 0, scales 1, running mean 0 and variance 1. Why not ``net.init``: on XLA:CPU its
+    threefry draws take seconds to compile per parameter set, and NumPy gives the same initial
+    weights on every backend.
+    """
+    shapes = variables_shapes(net)
+    bits = np.asarray(jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+                      else key, np.uint32)
+    rng = np.random.default_rng(bits.ravel().tolist())
+
+    def draw(path, s):
+        name = getattr(path[-1], "key", None)
+        if name == "kernel":
+            std = math.sqrt(1.0 / math.prod(s.shape[:-1])) / 0.87962566103423978
+            x = rng.standard_normal(s.shape)
+            while np.any(bad := np.abs(x) > 2):
+                x[bad] = rng.standard_normal(int(bad.sum()))
+            return jnp.asarray(x * std, s.dtype)
+        if name in ("scale", "var"):
+            return jnp.ones(s.shape, s.dtype)
+        return jnp.zeros(s.shape, s.dtype)
+
+    return jax.tree_util.tree_map_with_path(draw, shapes)
 
 
 def num_params(variables) -> int:

@@ -33,54 +33,52 @@ class Render:
     rgb: jax.Array
 
 
-def _best(t, axis=-1):
-    j = jnp.argmin(t, axis=axis)
-    return j, jnp.take_along_axis(t, j[..., None], axis=axis)[..., 0]
+def primitives(scene: Scene):
+    """All primitives of a scene, boards first, then object slots grouped by static type.
+
+    Returns (groups, pos (P, 3), rot (P, 3, 3), size (P, 3), kind (P,) int32, seg (P,) int32,
+    active (P,) bool); groups = static tuples (kind, start, stop) into the P axis.
+    """
+    c, half = shelf_boxes(scene)
+    n_b = c.shape[0]
+    groups, order = [(BOX, 0, n_b)], []
+    for kind in sorted(set(scene.slot_types)):
+        idx = [k for k, s in enumerate(scene.slot_types) if s == kind]
+        groups.append((kind, n_b + len(order), n_b + len(order) + len(idx)))
+        order += idx
+    kinds = [BOX] * n_b + [scene.slot_types[k] for k in order]
+    order = jnp.asarray(order, jnp.int32)
+    eye = jnp.broadcast_to(jnp.eye(3), (n_b, 3, 3))
+    return (tuple(groups), jnp.concatenate([c, scene.obj_pos[order]]),
+            jnp.concatenate([eye, quat_to_mat(scene.obj_quat[order])]),
+            jnp.concatenate([half, scene.obj_size[order]]), jnp.asarray(kinds, jnp.int32),
+            jnp.concatenate([jnp.full(n_b, SEG_SHELF, jnp.int32), order]),
+            jnp.concatenate([jnp.ones(n_b, bool), scene.active[order]]))
 
 
 def trace(scene: Scene, origin, dirs):
-    """Closest hit of each ray.
+    """Closest hit of each ray from one origin.
 
-    origin (3,) or (N, 3) world; dirs (N, 3) unit world directions.
+    origin (3,) world; dirs (N, 3) unit world directions.
     Returns (t (N,) distance along the ray, inf on a miss; seg (N,) int32 as in Render;
     normal (N, 3) world-frame unit normal at the hit, 0 on a miss).
     """
-    origin = jnp.broadcast_to(origin, dirs.shape)
-    groups_t, groups_seg, groups_n = [], [], []
-
-    # shelf boards: axis-aligned boxes
-    c, half = shelf_boxes(scene)
-    o = origin[:, None, :] - c[None]
-    t = geometry.ray_box(o, dirs[:, None, :], half[None])
-    j, tb = _best(t)
-    p = jnp.take_along_axis(o, j[:, None, None], 1)[:, 0] + tb[:, None] * dirs
-    n = geometry.normal_local(BOX, p, half[j])
-    groups_t.append(tb)
-    groups_seg.append(jnp.full(tb.shape, SEG_SHELF, jnp.int32))
-    groups_n.append(n)
-
-    # objects, one static group per primitive type
-    for kind in sorted(set(scene.slot_types)):
-        idx = jnp.asarray([k for k, s in enumerate(scene.slot_types) if s == kind])
-        rot = quat_to_mat(scene.obj_quat[idx])  # (Kt, 3, 3) local -> world
-        size = scene.obj_size[idx]
-        o_l = jnp.einsum("nkj,kji->nki", origin[:, None, :] - scene.obj_pos[idx][None], rot)
-        d_l = jnp.einsum("nj,kji->nki", dirs, rot)
-        t = geometry.intersect_local(kind, o_l, d_l, size[None])
-        t = jnp.where(scene.active[idx][None], t, jnp.inf)
-        j, tb = _best(t)
-        p_l = (jnp.take_along_axis(o_l, j[:, None, None], 1)[:, 0]
-               + tb[:, None] * jnp.take_along_axis(d_l, j[:, None, None], 1)[:, 0])
-        n_l = geometry.normal_local(kind, p_l, size[j])
-        groups_t.append(tb)
-        groups_seg.append(idx[j].astype(jnp.int32))
-        groups_n.append(jnp.einsum("nij,nj->ni", rot[j], n_l))
-
-    g, t = _best(jnp.stack(groups_t, -1))
-    seg = jnp.take_along_axis(jnp.stack(groups_seg, -1), g[:, None], 1)[:, 0]
-    normal = jnp.take_along_axis(jnp.stack(groups_n, 1), g[:, None, None], 1)[:, 0]
+    groups, pos, rot, size, kind, seg_of, active = primitives(scene)
+    o_all = jnp.einsum("pj,pji->pi", origin - pos, rot)  # (P, 3): origin in each local frame
+    ts = []
+    for k, a, b in groups:
+        d_l = [dirs @ rot[a:b, :, i].T for i in range(3)]  # (N, Pk) each
+        o_l = (o_all[a:b, 0], o_all[a:b, 1], o_all[a:b, 2])
+        ts.append(jnp.where(active[a:b], geometry.intersect_local(k, o_l, d_l, size[a:b]),
+                            jnp.inf))
+    t_all = jnp.concatenate(ts, 1)
+    j = jnp.argmin(t_all, 1)
+    t = jnp.min(t_all, 1)
     hit = jnp.isfinite(t)
-    return t, jnp.where(hit, seg, SEG_NONE), jnp.where(hit[:, None], normal, 0.0)
+    tj = jnp.where(hit, t, 0.0)
+    p_l = jnp.einsum("nj,nji->ni", origin + tj[:, None] * dirs - pos[j], rot[j])
+    n = jnp.einsum("nij,nj->ni", rot[j], geometry.normal_local(kind[j], p_l, size[j]))
+    return t, jnp.where(hit, seg_of[j], SEG_NONE), jnp.where(hit[:, None], n, 0.0)
 
 
 def shade(scene: Scene, seg, normal, dirs):

@@ -1,0 +1,59 @@
+"""Shared benchmark plumbing: warm-up apart, median of repeats, JSON with the machine."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+
+import jax
+
+
+def device_info() -> dict:
+    d = jax.devices()[0]
+    return dict(platform=d.platform, device=getattr(d, "device_kind", str(d)),
+                device_count=jax.device_count(), jax=jax.__version__,
+                cpu_count=os.cpu_count(), host=platform.processor() or platform.machine())
+
+
+def block(x):
+    return jax.block_until_ready(x)
+
+
+def timeit(fn, repeats: int = 7, warmup: int = 1, min_time: float = 0.0) -> dict:
+    """Call ``fn()`` (which must block on its result) ``warmup`` times, time the first apart as
+    compile, then ``repeats`` timed calls. Returns seconds: compile, median, min, max."""
+    t0 = time.perf_counter()
+    fn()
+    compile_s = time.perf_counter() - t0
+    for _ in range(warmup - 1):
+        fn()
+    times = []
+    t_start = time.perf_counter()
+    while len(times) < repeats or time.perf_counter() - t_start < min_time:
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return dict(first_call_s=compile_s, median_s=statistics.median(times), min_s=min(times),
+                max_s=max(times), repeats=len(times))
+
+
+def parser(name: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=f"benchmark: {name}")
+    plat = jax.devices()[0].platform
+    p.add_argument("--out", default=f"bench/results/{name}_{plat}.json", help="JSON output path")
+    p.add_argument("--repeats", type=int, default=7)
+    return p
+
+
+def write(path: str, result: dict) -> None:
+    result = dict(device=device_info(), time=time.strftime("%Y-%m-%d %H:%M:%S"), **result)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(result, f, indent=1)
+    os.replace(tmp, path)
+    print(json.dumps(result, indent=1))

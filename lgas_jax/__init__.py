@@ -16,4 +16,14 @@ from lgas_jax._src.views import (ViewConfig, feasible, initial_viewpoint, sample
 from lgas_jax._src.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
                                   interior_mask, observe, voxel_centers)
 
+from lgas_jax._src.blocking import (blocking_order, blocking_order_padded, blocking_scores,
+                                    object_points)
+from lgas_jax._src.datagen import SampleConfig, make_samples
+from lgas_jax._src.gmm import REGISTRY as OPTIMIZERS
+from lgas_jax._src.gmm import GMMState, MPCConfig, cem_mpc, get_optimizer, gmm_mpc, random_search
+from lgas_jax._src.language import (DIRECTIONS, Command, PromptError, Roi, describe, ground,
+                                    make_prompt, parse_prompt, roi_box, roi_for, roi_from_prompt,
+                                    roi_mask)
+from lgas_jax._src.samples import DatasetError, Samples, generate_dataset, load_split
+
 __version__ = "0.1.0"

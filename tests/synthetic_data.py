@@ -24,7 +24,7 @@ HALF_ANGLE = math.radians(22.0)
 def _scene(rng, shape):
     X, Y, Z = shape
     grid = np.full(shape, -1, np.int8)
-    xi, yi, zi = rng.integers(X // 2, X + 1), rng.integers(Y // 2, Y + 1), rng.integers(Z // 2, Z + 1)
+    xi, yi, zi = (rng.integers(n // 2, n + 1) for n in (X, Y, Z))
     y0 = (Y - yi) // 2
     grid[:xi, y0:y0 + yi, :zi] = 0
     front = rng.integers(0, max(1, xi // 2))

@@ -127,6 +127,9 @@ def load_checkpoint(path):
     meta, raw = read_checkpoint(path)
     name = _stem(path) + ".msgpack"
     net = net_from_meta(meta, name)
+    if meta.get("type") not in ("model", "train_state"):
+        raise CheckpointError(f"{_stem(path)}.json has an unknown checkpoint type "
+                              f"{meta.get('type')!r}")
     if meta["type"] == "train_state":
         if "best" not in raw:
             raise CheckpointError(f"train-state checkpoint {name} holds no model")

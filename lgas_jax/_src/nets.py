@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-FREE_LABELS = (0, 1, 2)  # unknown, free, occupied: the one-hot channels
+ONE_HOT_LABELS = (0, 1, 2)  # unknown, free, occupied: the one-hot channels
 
 
 def _positive_ints(name, v, n=None):
@@ -97,7 +97,7 @@ class NetConfig:
 def encode_grid(grid, roi=None):
     """(..., X, Y, Z) int labels (+ bool ROI) -> (..., X, Y, Z, 3 or 4) float32 channels."""
     grid = jnp.asarray(grid)
-    chans = [(grid == lab) for lab in FREE_LABELS]
+    chans = [(grid == lab) for lab in ONE_HOT_LABELS]
     if roi is not None:
         chans.append(jnp.asarray(roi, bool) & (grid >= 0))
     return jnp.stack(chans, -1).astype(jnp.float32)
@@ -361,10 +361,17 @@ def viewpoint_scorer(net, variables, grid, roi=None, origin=None):
     if net.use_roi and roi is None:
         raise ValueError("ROIScoreNet needs an roi mask")
     roi = None if not net.use_roi else jnp.asarray(roi, bool)[None]
-    feats = net.apply(variables, labels[None], roi, method=type(net).trunk)[0]
-    origin = jnp.asarray(origin, jnp.float32)
+    feats = _trunk(net, variables, labels[None], roi)[0]
+    # a partial of a jitted function: weights and features travel as arguments, never as
+    # constants baked into a compiled program
+    return functools.partial(_head, net, variables, feats, jnp.asarray(origin, jnp.float32))
 
-    def score_fn(views):
-        return net.apply(variables, feats, views, origin, method=type(net).head)
 
-    return score_fn
+@functools.partial(jax.jit, static_argnums=0)
+def _trunk(net, variables, grid, roi):
+    return net.apply(variables, grid, roi, method=type(net).trunk)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _head(net, variables, feats, origin, views):
+    return net.apply(variables, feats, views, origin, method=type(net).head)

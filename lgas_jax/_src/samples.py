@@ -218,8 +218,9 @@ def load_split(out_dir, split: str) -> Samples:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     m = load_manifest(out_dir)
     if not m.get("complete"):
-        raise DatasetError(f"dataset {out_dir} is incomplete ({sum(s['count'] for s in m['shards'])}"
-                           f" of {m['n_samples']} samples); rerun generation to finish it")
+        have = sum(s["count"] for s in m["shards"])
+        raise DatasetError(f"dataset {out_dir} is incomplete ({have} of {m['n_samples']} "
+                           f"samples); rerun generation to finish it")
     want = set(m["splits"][split])
     parts = []
     for sh in m["shards"]:

@@ -1,0 +1,175 @@
+"""Training samples (S^t, S_ROI, v, c^{t+1}) from many randomized scenes at once (paper §IV).
+
+Per scene, ``situations`` independent situations, each: an ROI from a random (anchor,
+direction) pair whose ROI is not empty; the belief S^t after the overview v0 and 0..max_history
+further feasible views, with 0..max_removed objects removed (observed again from the same
+viewpoint, as the pipeline does) and restored; then ``views_per_situation`` candidate views from
+the feasible sampler, each labelled with the true ROI coverage and whole-interior coverage
+after observing it from S^t. Written for one scene, vmapped over a batch of scenes.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from lgas_jax._src.camera import CameraConfig
+from lgas_jax._src.language.roi import roi_box, roi_mask, roi_nonempty
+from lgas_jax._src.samples import Samples
+from lgas_jax._src.scene import SceneConfig, sample_scenes
+from lgas_jax._src.views import ViewConfig, feasible, initial_viewpoint, sample_feasible_views
+from lgas_jax._src.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
+                                  interior_mask)
+from lgas_jax._src import render as render_lib
+
+
+@struct.dataclass
+class SampleConfig:
+    """Static settings of sample generation (all fields static).
+
+    situations: per scene; views_per_situation: labelled candidate views per situation;
+    max_history: further views after v0 (drawn uniformly in 0..max_history);
+    max_removed: objects removed during the history (0..max_removed);
+    roi_focus: chance that a view's look-at point is drawn inside the ROI box (the planner
+    searches there; the rest is drawn anywhere in the shelf).
+    """
+
+    scene: SceneConfig = struct.field(pytree_node=False, default_factory=SceneConfig)
+    grid: GridConfig = struct.field(pytree_node=False, default_factory=GridConfig)
+    cam: CameraConfig = struct.field(pytree_node=False, default_factory=CameraConfig)
+    views: ViewConfig = struct.field(pytree_node=False, default_factory=ViewConfig)
+    situations: int = struct.field(pytree_node=False, default=2)
+    views_per_situation: int = struct.field(pytree_node=False, default=5)
+    max_history: int = struct.field(pytree_node=False, default=4)
+    max_removed: int = struct.field(pytree_node=False, default=3)
+    roi_focus: float = struct.field(pytree_node=False, default=0.5)
+
+    def __post_init__(self):
+        for name in ("situations", "views_per_situation"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"SampleConfig.{name} must be a positive integer, got {v!r}")
+        for name in ("max_history", "max_removed"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise ValueError(f"SampleConfig.{name} must be a non-negative integer, got {v!r}")
+        if not 0.0 <= self.roi_focus <= 1.0:
+            raise ValueError(f"SampleConfig.roi_focus must be in [0, 1], got {self.roi_focus!r}")
+
+    @property
+    def per_scene(self) -> int:
+        return self.situations * self.views_per_situation
+
+    def to_dict(self) -> dict:
+        g, c, s = self.grid, self.cam, self.scene
+        return dict(voxel=g.voxel, grid_extent=list(g.extent), width=c.width, height=c.height,
+                    hfov_deg=c.hfov_deg, situations=self.situations,
+                    views_per_situation=self.views_per_situation, max_history=self.max_history,
+                    max_removed=self.max_removed, roi_focus=self.roi_focus,
+                    num_objects=list(s.num_objects), reach=self.views.reach)
+
+
+def _observe(scene, state, view, cam):
+    r = render_lib.render_jit(scene, view, cam)
+    return integrate(state, r.depth, view, cam)
+
+
+def focused_views(key, scene, state, box, n: int, cfg: SampleConfig):
+    """(n, 6) feasible views; with chance roi_focus the look-at point lies in the ROI box."""
+    k1, k2, k3 = jax.random.split(key, 3)
+    views, _ = sample_feasible_views(k1, scene, state, n, cfg.views)
+    margin = 1e-3
+    lo = jnp.maximum(box[0], scene.shelf_lo + margin)
+    hi = jnp.minimum(box[1], scene.shelf_hi - margin)
+    f = lo + jax.random.uniform(k2, (n, 3)) * (hi - lo)
+    alt = views.at[:, 3:].set(f)
+    use = jax.random.bernoulli(k3, cfg.roi_focus, (n,)) & feasible(alt, scene, state, cfg.views)
+    return jnp.where(use[:, None], alt, views)
+
+
+def _pick_roi(key, scene, grid):
+    ok = roi_nonempty(scene, grid)  # (K, D)
+    flat = jnp.where(ok.reshape(-1), 0.0, -jnp.inf)
+    pick = jax.random.categorical(key, flat)
+    anchor, direction = pick // ok.shape[1], pick % ok.shape[1]
+    box = roi_box(scene, anchor, direction)
+    return anchor, direction, box, roi_mask(scene, box, grid)
+
+
+def _situation(key, scene, cfg: SampleConfig):
+    """One situation of one scene -> (grid (X,Y,Z), roi, views (V, 6), cov (V,), scov (V,))."""
+    k_roi, k_h, k_r, k_pick, k_hist, k_views = jax.random.split(key, 6)
+    cam = cfg.cam
+    _, _, box, roi = _pick_roi(k_roi, scene, cfg.grid)
+    state = _observe(scene, init_grid(scene, cfg.grid), initial_viewpoint(scene, cfg.views), cam)
+
+    n_hist = jax.random.randint(k_h, (), 0, cfg.max_history + 1)
+    n_rem = jax.random.randint(k_r, (), 0, cfg.max_removed + 1)
+    # removal order: random among active objects; the first n_rem are taken out one per view
+    order = jnp.argsort(jnp.where(scene.active, jax.random.uniform(k_pick, scene.active.shape),
+                                  2.0))
+    rank = jnp.zeros_like(order).at[order].set(jnp.arange(order.shape[0]))
+
+    def hist(i, st):
+        v = focused_views(jax.random.fold_in(k_hist, i), scene, st, box, 1, cfg)[0]
+        seen = _observe(scene, st, v, cam)
+        gone = (rank < jnp.minimum(n_rem, i + 1)) & scene.active
+        seen = _observe(scene.replace(active=scene.active & ~gone), seen, v, cam)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(i < n_hist, a, b), seen, st)
+
+    state = jax.lax.fori_loop(0, cfg.max_history, hist, state)
+    views = focused_views(k_views, scene, state, box, cfg.views_per_situation, cfg)
+    inside = interior_mask(scene, cfg.grid)
+
+    def label(v):
+        after = _observe(scene, state, v, cam)
+        return coverage(after, roi), coverage(after, inside)
+
+    cov, scov = jax.lax.map(label, views)
+    return state.labels, roi, views, cov, scov, state.origin
+
+
+@functools.partial(jax.jit, static_argnames="cfg")
+def _scene_samples(key, scene, cfg: SampleConfig):
+    keys = jax.random.split(key, cfg.situations)
+    return jax.lax.map(lambda k: _situation(k, scene, cfg), keys)
+
+
+def make_samples(key, n: int, cfg: SampleConfig | None = None, scene_offset: int = 0,
+                 batch_scenes: int = 16, progress=None) -> Samples:
+    """``n`` training samples from ceil(n / cfg.per_scene) fresh random scenes.
+
+    Scenes are processed ``batch_scenes`` at a time (vmap); scene ids run from
+    ``scene_offset``. Same key, same samples. progress: optional callable(done_samples).
+    """
+    cfg = SampleConfig() if cfg is None else cfg
+    if not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    n_scenes = math.ceil(n / cfg.per_scene)
+    k_scenes, k_samples = jax.random.split(key)
+    scenes = sample_scenes(k_scenes, cfg.scene, n_scenes)
+    keys = jax.random.split(k_samples, n_scenes)
+    batched = jax.vmap(_scene_samples, in_axes=(0, 0, None))
+    parts = []
+    for a in range(0, n_scenes, batch_scenes):
+        b = min(a + batch_scenes, n_scenes)
+        sub = jax.tree_util.tree_map(lambda x: x[a:b], scenes)
+        out = jax.device_get(batched(keys[a:b], sub, cfg))
+        parts.append(out)
+        if progress is not None:
+            progress(min(b * cfg.per_scene, n))
+    labels, roi, views, cov, scov, origin = (np.concatenate([p[i] for p in parts])
+                                             for i in range(6))
+    S, V = cfg.situations, cfg.views_per_situation
+    rep = lambda x: np.repeat(x.reshape((n_scenes * S,) + x.shape[2:]), V, axis=0)
+    scene_id = np.repeat(np.arange(n_scenes, dtype=np.int32) + scene_offset, S * V)
+    return Samples(grid=rep(labels)[:n], roi=rep(roi)[:n],
+                   view=views.reshape(-1, 6)[:n].astype(np.float32),
+                   coverage=cov.reshape(-1)[:n].astype(np.float32),
+                   scene_coverage=scov.reshape(-1)[:n].astype(np.float32),
+                   scene_id=scene_id[:n], origin=rep(origin)[:n].astype(np.float32))

@@ -39,10 +39,34 @@ def mj_setup(scene, view, cam):
     return run, m.ngeom
 
 
+def mjx_ray_setup(scene, view, cam):
+    """The GPU reference a MuJoCo user would pick: jax.vmap(mjx.ray) over the pixel rays.
+
+    mjx.ray skips cylinders, so they become capsules of the same radius and length (DESIGN §5).
+    """
+    from mujoco import mjx
+
+    xml = lg.scene_to_mjcf(scene).replace('type="cylinder"', 'type="capsule"')
+    m = mujoco.MjModel.from_xml_string(xml)
+    mx = mjx.put_model(m)
+    dx = mjx.kinematics(mx, mjx.make_data(mx))
+    _, dirs = lg.camera_rays(view, cam)
+    dirs = dirs.reshape(-1, 3)
+    pnt = jnp.asarray(view[:3])
+    ray = jax.jit(jax.vmap(lambda v: mjx.ray(mx, dx, pnt, v), in_axes=0))
+
+    def run():
+        return block(ray(dirs)[0])
+
+    return run
+
+
 def main():
     p = parser("render")
     p.add_argument("--sizes", default="320x180,1280x720")
     p.add_argument("--batch", type=int, default=16, help="viewpoints per batched call")
+    p.add_argument("--mjx", choices=("auto", "yes", "no"), default="auto",
+                   help="also time vmap(mjx.ray) (auto: on a GPU only)")
     args = p.parse_args()
     scene = lg.default_scene()
     view = lg.initial_viewpoint(scene)
@@ -70,6 +94,10 @@ def main():
             speedup_vs_mj=ref["median_s"] / ours["median_s"],
             batched_speedup_vs_mj=ref["median_s"] * args.batch / bt["median_s"],
         )
+        if args.mjx == "yes" or (args.mjx == "auto" and jax.devices()[0].platform == "gpu"):
+            mj = timeit(mjx_ray_setup(scene, view, cam), args.repeats)
+            row.update(vmap_mjx_ray=mj, mjx_ray_rays_per_s=rays / mj["median_s"],
+                       speedup_vs_mjx_ray=mj["median_s"] / ours["median_s"])
         rows.append(row)
         print(f"{w}x{h}: ours {row['ours_rays_per_s']:.3g} rays/s "
               f"(batched {row['ours_batched_rays_per_s']:.3g}), mj_multiRay "

@@ -43,6 +43,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p, "out/render")
     _add_scene(p)
     _add_camera(p)
+
+    p = sub.add_parser("generate", help="make a training dataset (shards + manifest, resumable)",
+                       description="Generate ROI-ScoreNet/ScoreNet training samples from many "
+                                   "random simulated shelves at once (paper section IV). An "
+                                   "interrupted run continues where it stopped when rerun with "
+                                   "the same arguments; the result is identical.")
+    _add_common(p, "data/samples")
+    p.add_argument("--samples", type=int, default=10000, help="number of samples (10000)")
+    p.add_argument("--shard-size", type=int, default=500, help="samples per shard file (500)")
+    p.add_argument("--batch-scenes", type=int, default=16,
+                   help="scenes simulated at once (vmap); raise it on a GPU (16)")
+    _add_camera(p)
+    p.add_argument("--situations", type=int, default=2, help="situations per scene (2)")
+    p.add_argument("--views", type=int, default=5, help="labelled views per situation (5)")
+
+    p = sub.add_parser("train", help="train ROI-ScoreNet or ScoreNet on a generated dataset",
+                       description="Train a scorer; see the options below. Resumes a run found "
+                                   "in --out.", add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
     return parser
 
 
@@ -105,7 +124,36 @@ def cmd_render(args) -> int:
     return 0
 
 
-COMMANDS = {"render": cmd_render}
+def cmd_generate(args) -> int:
+    from lgas_jax._src.datagen import SampleConfig, generate
+
+    try:
+        cfg = SampleConfig(cam=_camera(args), situations=args.situations,
+                           views_per_situation=args.views)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    if args.samples < 1 or args.shard_size < 1 or args.batch_scenes < 1:
+        raise UsageError("lgas generate: --samples, --shard-size and --batch-scenes must be "
+                         "positive")
+    manifest = generate(args.out, args.samples, args.seed, cfg, args.shard_size,
+                        args.batch_scenes)
+    print(json.dumps({k: manifest.get(k) for k in ("n_samples", "num_shards", "counts",
+                                                    "complete")}))
+    print(f"wrote {args.out}/manifest.json")
+    return 0
+
+
+def cmd_train(args) -> int:
+    from lgas_jax._src import train_cli
+
+    try:
+        train_cli.main(args.rest, prog="lgas train")
+    except SystemExit as e:  # argparse inside train_cli: --help (0) or a bad argument (2)
+        return int(e.code or 0)
+    return 0
+
+
+COMMANDS = {"render": cmd_render, "generate": cmd_generate, "train": cmd_train}
 
 
 def main(argv=None) -> int:

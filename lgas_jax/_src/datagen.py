@@ -173,3 +173,26 @@ def make_samples(key, n: int, cfg: SampleConfig | None = None, scene_offset: int
                    coverage=cov.reshape(-1)[:n].astype(np.float32),
                    scene_coverage=scov.reshape(-1)[:n].astype(np.float32),
                    scene_id=scene_id[:n], origin=rep(origin)[:n].astype(np.float32))
+
+
+def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = None,
+             shard_size: int = 500, batch_scenes: int = 16, progress: bool = True) -> dict:
+    """``lgas generate``: a sharded, checksummed, resumable dataset of ``n_samples`` samples.
+
+    Shard i holds shard_size / cfg.per_scene whole scenes with ids from i * that number, so no
+    scene spans two shards and the split by scene is clean. Returns the manifest.
+    """
+    from lgas_jax._src.samples import generate_dataset
+
+    cfg = SampleConfig() if cfg is None else cfg
+    if shard_size % cfg.per_scene:
+        raise ValueError(f"shard_size {shard_size} must be a multiple of the samples per scene "
+                         f"({cfg.per_scene} = situations x views_per_situation)")
+    scenes_per_shard = shard_size // cfg.per_scene
+
+    def make_fn(key, i):
+        return make_samples(key, shard_size, cfg, scene_offset=i * scenes_per_shard,
+                            batch_scenes=batch_scenes)
+
+    return generate_dataset(out_dir, make_fn, n_samples, shard_size, seed, cfg.to_dict(),
+                            progress=progress)

@@ -1,0 +1,117 @@
+"""Static settings of the sensing pipeline (paper Alg. 2, §V), one frozen dataclass.
+
+Everything here is static (``pytree_node=False``): a SensingConfig is a jit static argument, and
+changing any field recompiles the episode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from flax import struct
+
+from lgas_jax._src.camera import CameraConfig
+from lgas_jax._src.gmm import MPCConfig
+from lgas_jax._src.views import ViewConfig
+from lgas_jax._src.voxels import GridConfig
+
+# IG and Oracle score each candidate by casting rays / rendering it, hundreds of times more work
+# per candidate than the ScoreNet head: they get a smaller GMM-MPC budget (S + M*B = 96 + 2*48 =
+# 192 candidates per decision instead of 3500) and low-resolution cameras (same field of view).
+CHEAP_MPC = MPCConfig(num_uniform=96, num_components=7, iterations=2, num_samples=48,
+                      num_elites=16)
+IG_CAMERA = CameraConfig(width=32, height=18)
+ORACLE_CAMERA = CameraConfig(width=64, height=36)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+@struct.dataclass
+class SensingConfig:
+    """Settings of one episode (Alg. 2) and of the methods' planners.
+
+    c_max: ROI coverage that ends the episode with success (paper: 0.8);
+    max_views: most planned viewpoints (paper: 8; the overview v0 is not counted, the robot
+    already stands there); max_removals_per_view: most objects removed in one viewpoint's
+    removal phase (None = every object slot, i.e. unlimited);
+    min_block_score: the max-heap's minimum threshold, in metres (eq. 4 sums segment lengths
+    over an object's voxel points; on 2 cm voxels a score below ~1 m freed < 0.2% of the ROI
+    in a calibration on random scenes; the sum scales with 1/voxel^2 if the grid changes);
+    min_visible_points: voxelized points an object needs in
+    the current frame to count as visible (ignores one-pixel slivers);
+    integrate_overview: the overview image's depth enters the belief S^0 (the robot has it);
+    False gives Alg. 2's literal S^0 = empty set.
+    grid, cam, views: voxel grid, the robot's camera, viewpoint limits;
+    mpc: GMM-MPC budget of the ScoreNet methods; cheap_mpc, ig_cam, oracle_cam: budget and
+    scoring cameras of IG and Oracle (see CHEAP_MPC); ig_step: IG ray-march step, in voxels.
+    """
+
+    c_max: float = struct.field(pytree_node=False, default=0.8)
+    max_views: int = struct.field(pytree_node=False, default=8)
+    max_removals_per_view: int | None = struct.field(pytree_node=False, default=None)
+    min_block_score: float = struct.field(pytree_node=False, default=1.0)
+    min_visible_points: int = struct.field(pytree_node=False, default=3)
+    integrate_overview: bool = struct.field(pytree_node=False, default=True)
+    grid: GridConfig = struct.field(pytree_node=False, default_factory=GridConfig)
+    cam: CameraConfig = struct.field(pytree_node=False, default_factory=CameraConfig)
+    views: ViewConfig = struct.field(pytree_node=False, default_factory=ViewConfig)
+    mpc: MPCConfig = struct.field(pytree_node=False, default_factory=MPCConfig)
+    cheap_mpc: MPCConfig = struct.field(pytree_node=False, default=CHEAP_MPC)
+    ig_cam: CameraConfig = struct.field(pytree_node=False, default=IG_CAMERA)
+    oracle_cam: CameraConfig = struct.field(pytree_node=False, default=ORACLE_CAMERA)
+    ig_step: float = struct.field(pytree_node=False, default=0.5)
+
+    def __post_init__(self):
+        if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
+            raise ValueError(f"SensingConfig.c_max must be in (0, 1], got {self.c_max!r}")
+        if not _is_int(self.max_views) or not 1 <= self.max_views <= 64:
+            raise ValueError(f"SensingConfig.max_views must be an integer in [1, 64], got "
+                             f"{self.max_views!r}")
+        r = self.max_removals_per_view
+        if r is not None and (not _is_int(r) or not 0 <= r <= 256):
+            raise ValueError(f"SensingConfig.max_removals_per_view must be None or an integer in "
+                             f"[0, 256], got {r!r}")
+        if not (isinstance(self.min_block_score, (int, float))
+                and math.isfinite(self.min_block_score) and self.min_block_score >= 0):
+            raise ValueError(f"SensingConfig.min_block_score must be finite and >= 0, got "
+                             f"{self.min_block_score!r}")
+        if not _is_int(self.min_visible_points) or self.min_visible_points < 1:
+            raise ValueError(f"SensingConfig.min_visible_points must be a positive integer, got "
+                             f"{self.min_visible_points!r}")
+        if not isinstance(self.integrate_overview, bool):
+            raise ValueError(f"SensingConfig.integrate_overview must be a bool, got "
+                             f"{self.integrate_overview!r}")
+        for name, typ in (("grid", GridConfig), ("cam", CameraConfig), ("views", ViewConfig),
+                          ("mpc", MPCConfig), ("cheap_mpc", MPCConfig), ("ig_cam", CameraConfig),
+                          ("oracle_cam", CameraConfig)):
+            if not isinstance(getattr(self, name), typ):
+                raise ValueError(f"SensingConfig.{name} must be a {typ.__name__}, got "
+                                 f"{type(getattr(self, name)).__name__}")
+        if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
+            raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
+                             f"{self.ig_step!r}")
+
+    def removals_per_view(self, num_slots: int) -> int:
+        """The removal-phase bound for a scene with ``num_slots`` object slots."""
+        r = self.max_removals_per_view
+        return num_slots if r is None else min(int(r), num_slots)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary (for result files)."""
+        m = lambda c: dict(num_uniform=c.num_uniform, num_components=c.num_components,  # noqa
+                           iterations=c.iterations, num_samples=c.num_samples,
+                           num_elites=c.num_elites, init_sigma=c.init_sigma,
+                           min_sigma=c.min_sigma)
+        cam = lambda c: dict(width=c.width, height=c.height, hfov_deg=c.hfov_deg)  # noqa
+        return dict(c_max=self.c_max, max_views=self.max_views,
+                    max_removals_per_view=self.max_removals_per_view,
+                    min_block_score=self.min_block_score,
+                    min_visible_points=self.min_visible_points,
+                    integrate_overview=self.integrate_overview,
+                    voxel=self.grid.voxel, grid_extent=list(self.grid.extent),
+                    cam=cam(self.cam), ig_cam=cam(self.ig_cam), oracle_cam=cam(self.oracle_cam),
+                    mpc=m(self.mpc), cheap_mpc=m(self.cheap_mpc), ig_step=self.ig_step,
+                    reach=self.views.reach)

@@ -1,0 +1,343 @@
+"""One language-guided active-sensing episode (paper §III-F, Alg. 2), as one pure JAX function.
+
+``sensing_episode`` runs Alg. 2 lines 6-19 for ONE scene inside jit: an outer ``while_loop``
+over planned viewpoints, an inner one over the removal phase at each viewpoint. It returns a
+fixed-size ``EpisodeRecord`` (never images); ``jax.vmap`` batches it over scenes (evaluate.py).
+``run_episode`` is the Python edge: prompt -> ROI (§III-B), the jitted core, timing, modelled
+robot time, and the images the user sees, re-rendered from the record.
+
+Choices Alg. 2 leaves open (documented once):
+
+* The overview v0 is observed and, with ``SensingConfig.integrate_overview`` (default), its depth
+  enters S^0; the loop then runs while c < c_max, so an ROI that v0 already covers is a success
+  with 0 viewpoints. v0 is not counted as a viewpoint (the robot starts there).
+* Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
+  ``views.feasible`` on the current belief; when no feasible sample is found the camera goes back
+  to v0 (always reachable). Every iteration counts as one unique viewpoint.
+* Removal phase (lines 9-16): after each observation the per-object frame summary is computed
+  (removal.py); while c < c_max, the policy has a candidate and fewer than
+  ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as
+  ``active = False``, i.e. carried to a staging area outside the shelf, where it neither occludes
+  nor is seen -- and the scene is observed again from the SAME viewpoint.
+* Restoration (line 17): after the phase every removed object is put back (the next plan sees
+  ``scene.active`` again). Voxel labels only rise, so space observed while an object was away
+  stays observed (the coverage of eq. 1 counts it as seen).
+* Success: c >= c_max with at most ``max_views`` planned viewpoints.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from lgas_jax._src import render as render_lib
+from lgas_jax._src.gmm import gmm_mpc
+from lgas_jax._src.pipeline import methods as methods_lib
+from lgas_jax._src.pipeline.config import SensingConfig
+from lgas_jax._src.pipeline.removal import frame_objects, select_object
+from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.pipeline.scorers import Scorer, make_score_fn
+from lgas_jax._src.scene import Scene
+from lgas_jax._src.views import feasible, initial_viewpoint, search_bounds
+from lgas_jax._src.voxels import coverage, init_grid, integrate
+
+
+@struct.dataclass
+class EpisodeRecord:
+    """Fixed-size trace of one episode (a batch: leading axis on every array).
+
+    V = max_views, S = V * (1 + removals_per_view) steps, K object slots. A step is one
+    observation: a new viewpoint (step_removed = -1) or a re-observation after removing
+    step_removed. views (V, 6): planned viewpoints; plan_score (V,): the scorer's value of it
+    (-inf: none feasible, the camera went to v0); removals (V,): objects removed at each
+    viewpoint; step_view (S,): viewpoint index of each step (-1 = padding); step_coverage (S,):
+    ROI coverage after the step; step_active (S, K): objects present in the step's image;
+    n_views, n_steps, objects_moved: counts; coverage0: after v0; coverage: final; success.
+    """
+
+    views: jax.Array
+    plan_score: jax.Array
+    removals: jax.Array
+    step_view: jax.Array
+    step_removed: jax.Array
+    step_coverage: jax.Array
+    step_active: jax.Array
+    n_views: jax.Array
+    n_steps: jax.Array
+    objects_moved: jax.Array
+    coverage0: jax.Array
+    coverage: jax.Array
+    success: jax.Array
+
+
+def _empty_record(num_views: int, num_steps: int, num_slots: int) -> EpisodeRecord:
+    i32 = lambda n: jnp.full((n,), -1, jnp.int32)  # noqa: E731
+    return EpisodeRecord(
+        views=jnp.zeros((num_views, 6), jnp.float32), plan_score=jnp.zeros(num_views),
+        removals=jnp.zeros(num_views, jnp.int32), step_view=i32(num_steps),
+        step_removed=i32(num_steps), step_coverage=jnp.zeros(num_steps),
+        step_active=jnp.zeros((num_steps, num_slots), bool), n_views=jnp.int32(0),
+        n_steps=jnp.int32(0), objects_moved=jnp.int32(0), coverage0=jnp.float32(0),
+        coverage=jnp.float32(0), success=jnp.bool_(False))
+
+
+def _log(rec: EpisodeRecord, view_idx, removed, cov, active) -> EpisodeRecord:
+    i = rec.n_steps
+    return rec.replace(step_view=rec.step_view.at[i].set(view_idx),
+                       step_removed=rec.step_removed.at[i].set(removed),
+                       step_coverage=rec.step_coverage.at[i].set(cov),
+                       step_active=rec.step_active.at[i].set(active), n_steps=i + 1)
+
+
+def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
+                    scorer: Scorer, cfg: SensingConfig) -> EpisodeRecord:
+    """Alg. 2 (language-guided active sensing) for ONE scene, pure and jittable.
+
+    key: PRNG key; scene: one Scene (all objects in place); roi_box (2, 3) world lo/hi;
+    roi_mask (X, Y, Z) bool on ``cfg.grid``; variables: the scorer net's variables ({} for
+    IG / Oracle / Random); policy: int32 index into removal.POLICIES (traced, so VB / RB / NB
+    share one compile); scorer, cfg: static. Returns the EpisodeRecord.
+    """
+    k_slots, v_max = scene.num_slots, cfg.max_views
+    r_max = cfg.removals_per_view(k_slots)
+    cam = cfg.cam
+    mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
+    roi_box = jnp.asarray(roi_box, jnp.float32)
+    v0 = initial_viewpoint(scene, cfg.views)
+    lower, upper = search_bounds(scene, cfg.views)
+    state = init_grid(scene, cfg.grid)
+    if cfg.integrate_overview:  # Alg. 2 line 3
+        state = integrate(state, render_lib.render_jit(scene, v0, cam).depth, v0, cam)
+    cov0 = coverage(state, roi_mask)
+
+    def look(state, active, view):
+        """observe(v) of Alg. 2: image with the present objects, belief update, coverage."""
+        r = render_lib.render_jit(scene.with_active(active), view, cam)
+        state = integrate(state, r.depth, view, cam)
+        info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
+        return state, coverage(state, roi_mask), info
+
+    def choose(key, info, active):
+        return select_object(key, info, active, policy, cfg.min_block_score,
+                             cfg.min_visible_points)
+
+    def view_cond(c):
+        _, _, cov, rec = c
+        return (rec.n_views < v_max) & (cov < cfg.c_max)
+
+    def view_body(c):
+        key, state, _, rec = c
+        key, k_plan, k_rm = jax.random.split(key, 3)
+        # Alg. 2 line 7: GMM-MPC on the current belief, the scene restored
+        score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
+        feas = functools.partial(feasible, scene=scene, state=state, cfg=cfg.views)
+        best, _, scores = gmm_mpc(k_plan, score_fn, lower, upper, mpc, feas)
+        view = jnp.where(jnp.isfinite(scores[0]), best, v0)
+        state, cov, info = look(state, scene.active, view)  # line 8
+        vi = rec.n_views
+        rec = _log(rec, vi, -1, cov, scene.active).replace(
+            views=rec.views.at[vi].set(view), plan_score=rec.plan_score.at[vi].set(scores[0]))
+        slot, found = choose(jax.random.fold_in(k_rm, 0), info, scene.active)  # line 9
+
+        def rm_cond(d):
+            _, cov, _, slot, found, n, _ = d
+            return (cov < cfg.c_max) & found & (n < r_max)  # line 10
+
+        def rm_body(d):
+            state, _, active, slot, _, n, rec = d
+            active = active.at[slot].set(False)  # lines 12-13: pop, carry to the staging area
+            state, cov, info = look(state, active, view)  # line 14: same viewpoint
+            rec = _log(rec, vi, slot, cov, active)
+            slot, found = choose(jax.random.fold_in(k_rm, n + 1), info, active)  # line 15
+            return state, cov, active, slot, found, n + 1, rec
+
+        state, cov, _, _, _, n_rm, rec = jax.lax.while_loop(
+            rm_cond, rm_body, (state, cov, scene.active, slot, found, jnp.int32(0), rec))
+        # line 17: restoration -- the next iteration plans and looks with scene.active again
+        rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,
+                          objects_moved=rec.objects_moved + n_rm)
+        return key, state, cov, rec
+
+    rec = _empty_record(v_max, v_max * (1 + r_max), k_slots)
+    _, _, cov, rec = jax.lax.while_loop(view_cond, view_body, (key, state, cov0, rec))
+    return rec.replace(coverage0=cov0, coverage=cov, success=cov >= cfg.c_max)
+
+
+def _batched_episodes(keys, scenes, roi_boxes, roi_masks, variables, policy, *, scorer, cfg):
+    """``sensing_episode`` vmapped over a leading scene axis (net weights and policy shared)."""
+    one = functools.partial(sensing_episode, scorer=scorer, cfg=cfg)
+    return jax.vmap(one, in_axes=(0, 0, 0, 0, None, None))(keys, scenes, roi_boxes, roi_masks,
+                                                           variables, policy)
+
+
+_JITS = {False: jax.jit(sensing_episode, static_argnames=("scorer", "cfg")),
+         True: jax.jit(_batched_episodes, static_argnames=("scorer", "cfg"))}
+_COMPILED: dict = {}
+
+
+def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args):
+    """(executable, compile seconds) of the (batched) core for these argument shapes.
+
+    Compiled ahead of time and cached, so timed calls never include compilation; the compile
+    seconds are 0.0 on a cache hit.
+    """
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    sig = (batched, scorer, cfg, tree,
+           tuple((x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves))
+    if sig in _COMPILED:
+        return _COMPILED[sig], 0.0
+    t0 = time.perf_counter()
+    exe = _JITS[batched].lower(*args, scorer=scorer, cfg=cfg).compile()
+    _COMPILED[sig] = exe
+    return exe, time.perf_counter() - t0
+
+
+def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):
+    """Canonical dtypes of the core's arguments (one cache entry per shape)."""
+    key = jnp.asarray(key)
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    f = jax.tree_util.tree_map(jnp.asarray, scene)
+    return (jnp.asarray(key, jnp.uint32), f, jnp.asarray(roi_box, jnp.float32),
+            jnp.asarray(roi_mask, bool), jax.tree_util.tree_map(jnp.asarray, variables),
+            jnp.int32(policy))
+
+
+@dataclass
+class EpisodeResult:
+    """One episode as the user sees it (DESIGN §2). Steps as in EpisodeRecord, n = n_steps.
+
+    success: coverage >= c_max within max_views viewpoints; objects_moved: removals (each also
+    restored); unique_viewpoints: planned viewpoints (v0 excluded); coverage0: after v0;
+    coverage (n,): ROI coverage after each step; views (n_views, 6); step_view (n,): viewpoint
+    index of each step; removed (n,): slot removed just before the step's image (-1: the step
+    is a new viewpoint); removed_per_view: slots removed at each viewpoint, in order;
+    images: [I^0, I^1, ..., I^n] rgb (H, W, 3) uint8, or [] when not rendered;
+    planning_seconds: wall time of the jitted core (compile excluded, in compile_seconds, 0 when
+    cached); parse_seconds: prompt parsing and grounding; robot_seconds: modelled (robot_time.py),
+    robot_breakdown: its parts; roi: the Roi; command: the parsed Command (None if an Roi was
+    given); record: the raw EpisodeRecord (NumPy).
+    """
+
+    method: str
+    prompt: str
+    success: bool
+    objects_moved: int
+    unique_viewpoints: int
+    coverage0: float
+    final_coverage: float
+    coverage: np.ndarray
+    views: np.ndarray
+    v0: np.ndarray
+    step_view: np.ndarray
+    removed: np.ndarray
+    removed_per_view: list
+    planning_seconds: float
+    compile_seconds: float
+    parse_seconds: float
+    robot_seconds: float
+    robot_breakdown: dict
+    roi: object = None
+    command: object = None
+    record: EpisodeRecord | None = None
+    images: list = field(default_factory=list)
+
+    @property
+    def total_seconds(self) -> float:
+        """Planning (wall) + modelled robot time."""
+        return self.planning_seconds + self.robot_seconds
+
+
+def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
+                       robot: RobotTimeModel = ROBOT, **extra) -> EpisodeResult:
+    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy)."""
+    rec = jax.tree_util.tree_map(np.asarray, rec)
+    nv, ns = int(rec.n_views), int(rec.n_steps)
+    views, removals = rec.views[:nv], rec.removals[:nv]
+    step_view, removed = rec.step_view[:ns], rec.step_removed[:ns]
+    per_view = [[int(s) for s in removed[(step_view == i) & (removed >= 0)]] for i in range(nv)]
+    rt = robot_seconds(v0, views, removals, robot)
+    return EpisodeResult(
+        method=method, prompt=prompt, success=bool(rec.success),
+        objects_moved=int(rec.objects_moved), unique_viewpoints=nv,
+        coverage0=float(rec.coverage0), final_coverage=float(rec.coverage),
+        coverage=rec.step_coverage[:ns].copy(), views=views.copy(), v0=np.asarray(v0),
+        step_view=step_view.copy(), removed=removed.copy(), removed_per_view=per_view,
+        planning_seconds=float(extra.pop("planning_seconds", 0.0)),
+        compile_seconds=float(extra.pop("compile_seconds", 0.0)),
+        parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
+        robot_breakdown=rt, record=rec, **extra)
+
+
+def episode_images(scene: Scene, result: EpisodeResult, cfg: SensingConfig) -> list:
+    """[I^0, I^1, ..., I^n]: re-render what the camera saw at every step from the record (the
+    viewpoint and the objects present are known), at ``cfg.cam``."""
+    rec = result.record
+    out = [np.asarray(render_lib.render(scene, result.v0, cfg.cam).rgb)]
+    for s in range(int(rec.n_steps)):
+        sc = scene.with_active(rec.step_active[s])
+        out.append(np.asarray(render_lib.render(sc, rec.views[rec.step_view[s]], cfg.cam).rgb))
+    return out
+
+
+def check_one_scene(scene) -> None:
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+    if scene.batch_shape:
+        raise ValueError(f"expected ONE scene, got a batch of shape {scene.batch_shape}; index "
+                         "it (scenes[i]) or use evaluate() for batches")
+
+
+def ground_prompt(prompt, scene, grid, backend: str = "auto"):
+    """(Roi, Command or None) of a prompt (str) or a ready Roi (paper §III-B)."""
+    from lgas_jax._src.language import Roi, ground, parse_prompt, roi_for, scene_vocabulary
+
+    if isinstance(prompt, Roi):
+        if tuple(np.shape(prompt.mask)) != grid.shape:
+            raise ValueError(f"the Roi mask has shape {np.shape(prompt.mask)}, the grid "
+                             f"{grid.shape}")
+        return prompt, None
+    cmd = parse_prompt(prompt, backend=backend, vocabulary=scene_vocabulary(scene))
+    return roi_for(scene, ground(scene, cmd), cmd.direction, grid), cmd
+
+
+def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
+                cfg: SensingConfig | None = None, nets: dict | None = None,
+                allow_untrained: bool = False, images: bool = True, backend: str = "auto",
+                robot: RobotTimeModel = ROBOT) -> EpisodeResult:
+    """Language-guided active sensing of ONE scene (paper Alg. 2) with a registry ``method``.
+
+    key: PRNG key (same key, same episode); prompt: e.g. "show me behind the purple cylinder"
+    (or a ready ``Roi``); method: a key of ``METHODS``; cfg: SensingConfig; nets: optional
+    {"roi"|"scene": (net, variables)} instead of the weights shipped in lgas_jax/weights/
+    (``load_scorenet``); allow_untrained: run a learned method with a random net when no
+    weights are shipped (warns); images: re-render I^0..I^n; backend: prompt parser backend.
+    Raises ValueError (unknown method: lists the registry; bad config), PromptError (prompt).
+    """
+    m = methods_lib.get_method(method)
+    cfg = SensingConfig() if cfg is None else cfg
+    if not isinstance(cfg, SensingConfig):
+        raise TypeError(f"cfg must be a SensingConfig, got {type(cfg).__name__}")
+    check_one_scene(scene)
+    t0 = time.perf_counter()
+    roi, cmd = ground_prompt(prompt, scene, cfg.grid, backend)
+    parse_s = time.perf_counter() - t0
+    scorer, variables = methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
+    args = episode_args(key, scene, roi.box, roi.mask, variables, m.policy)
+    exe, compile_s = compiled_episode(False, scorer, cfg, args)
+    t0 = time.perf_counter()
+    rec = jax.block_until_ready(exe(*args))
+    plan_s = time.perf_counter() - t0
+    res = result_from_record(rec, initial_viewpoint(scene, cfg.views), m.name,
+                             prompt if isinstance(prompt, str) else "", robot,
+                             planning_seconds=plan_s, compile_seconds=compile_s,
+                             parse_seconds=parse_s, roi=roi, command=cmd)
+    if images:
+        res.images = episode_images(scene, res, cfg)
+    return res

@@ -1,0 +1,285 @@
+"""The paper's simulation experiment (§V): N seeded scenes, every method, Table I and Fig. 5.
+
+``evaluate`` samples the scenes (``sample_scenes``), one prompt per scene (``make_prompt`` with
+the grid, so the ROI is never empty), parses and grounds it like a user's prompt, and runs every
+method on every scene -- batched: the jitted episode is vmapped over chunks of ``batch_size``
+scenes (timing="batched", planning time per episode = chunk wall time / scenes in the chunk), or
+one scene per call (timing="episode", the per-episode latency). Compilation is done ahead of
+time and reported apart. All methods share the scenes, prompts and episode keys.
+
+A prompt whose parse grounds to a different object or direction than the one it was generated
+for is counted (``prompt_mismatch``) and the generated ROI is used, so the planners are compared
+on the same task. Objects moved and viewpoints are averaged over all episodes (failures count
+what they did, up to the limits); ``episodes.csv`` has every episode.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lgas_jax._src.language import PromptError, make_prompt, roi_for
+from lgas_jax._src.pipeline import methods as methods_lib
+from lgas_jax._src.pipeline import report
+from lgas_jax._src.pipeline.config import CHEAP_MPC, SensingConfig
+from lgas_jax._src.pipeline.episode import (compiled_episode, episode_args, ground_prompt,
+                                            result_from_record)
+from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
+from lgas_jax._src.scene import SceneConfig, sample_scenes
+from lgas_jax._src.views import initial_viewpoint
+
+TIMINGS = ("batched", "episode")
+
+
+@dataclass
+class Task:
+    """One scene's prompt and ROI. density: objects in the ROI / ROI volume (objects per m^3;
+    objects = active slots other than the anchor whose centre lies in the ROI box)."""
+
+    index: int
+    prompt: str
+    anchor: int
+    direction: str
+    roi: object
+    density: float
+    prompt_ok: bool
+    parse_seconds: float
+
+
+@dataclass
+class EvalResult:
+    """rows: one Table I row per method (report.summarize); episodes: one dict per episode;
+    settings: what was run; compile_seconds: per method."""
+
+    rows: list
+    episodes: list
+    settings: dict
+    compile_seconds: dict = field(default_factory=dict)
+
+
+def region_density(scene, roi) -> float:
+    """Objects in the ROI per m^3 of ROI box (paper Fig. 5's x axis), anchor excluded."""
+    lo, hi = np.asarray(roi.box[0], np.float64), np.asarray(roi.box[1], np.float64)
+    pos = np.asarray(scene.obj_pos, np.float64)
+    inside = np.all((pos >= lo) & (pos <= hi), -1) & np.asarray(scene.active, bool)
+    inside[roi.anchor] = False
+    vol = float(np.prod(np.maximum(hi - lo, 0.0)))
+    return float(inside.sum() / vol) if vol > 0 else 0.0
+
+
+def make_tasks(key, scenes, n: int, grid, backend: str = "auto") -> list:
+    """A prompt per scene, parsed and grounded like a user's (see the module doc)."""
+    tasks = []
+    for i in range(n):
+        sc = scenes[i]
+        text, slot, direction = make_prompt(jax.random.fold_in(key, i), sc, grid=grid)
+        t0 = time.perf_counter()
+        try:
+            roi, cmd = ground_prompt(text, sc, grid, backend)
+            ok = roi.anchor == slot and cmd.direction == direction
+        except PromptError:
+            ok = False
+        dt = time.perf_counter() - t0
+        if not ok:
+            roi = roi_for(sc, slot, direction, grid)
+        tasks.append(Task(i, text, slot, direction, roi, region_density(sc, roi), ok, dt))
+    return tasks
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size, timing,
+                robot, bar):
+    scorer, variables = methods_lib.resolve_scorer(method, nets, cfg.grid, allow_untrained)
+    boxes = jnp.stack([t.roi.box for t in tasks])
+    masks = jnp.stack([jnp.asarray(t.roi.mask) for t in tasks])
+    n, out, compile_s = len(tasks), [], 0.0
+    v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
+    step = batch_size if timing == "batched" else 1
+    for a in range(0, n, step):
+        real = min(step, n - a)
+        if timing == "batched":  # pad the last chunk with its last scene: one compile
+            idx = jnp.asarray(np.minimum(np.arange(a, a + step), n - 1))
+            args = episode_args(keys[idx], _take(scenes, idx), boxes[idx], masks[idx],
+                                variables, method.policy)
+        else:
+            args = episode_args(keys[a], _take(scenes, a), boxes[a], masks[a], variables,
+                                method.policy)
+        exe, cs = compiled_episode(timing == "batched", scorer, cfg, args)
+        compile_s += cs
+        t0 = time.perf_counter()
+        rec = jax.device_get(jax.block_until_ready(exe(*args)))
+        per = (time.perf_counter() - t0) / real
+        for j in range(real):
+            i = a + j
+            one = _take(rec, j) if timing == "batched" else rec
+            t = tasks[i]
+            res = result_from_record(one, v0s[i], method.name, t.prompt, robot,
+                                     planning_seconds=per, parse_seconds=t.parse_seconds)
+            out.append(report.episode_row(res, t))
+        if bar is not None:
+            bar.update(real)
+    return out, compile_s
+
+
+def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | None = None,
+             scene_cfg: SceneConfig | None = None, nets: dict | None = None,
+             allow_untrained: bool = False, batch_size: int = 10, timing: str = "batched",
+             robot: RobotTimeModel = ROBOT, progress: bool = True,
+             backend: str = "auto") -> EvalResult:
+    """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
+
+    key: PRNG key (same key, same table up to timings); methods: registry names (default all);
+    cfg: SensingConfig; nets / allow_untrained: as in ``run_episode`` (default: the shipped
+    weights via ``load_scorenet``); batch_size: scenes per vmapped call; timing: "batched" or
+    "episode" (see the module doc); progress: tqdm bars.
+    """
+    names = list(methods_lib.METHODS) if methods is None else list(methods)
+    chosen = [methods_lib.get_method(m) for m in names]
+    if len({m.name for m in chosen}) != len(chosen):
+        raise ValueError(f"methods lists a method twice: {names}")
+    if not isinstance(n_scenes, (int, np.integer)) or n_scenes < 1:
+        raise ValueError(f"n_scenes must be a positive integer, got {n_scenes!r}")
+    if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+    if timing not in TIMINGS:
+        raise ValueError(f"timing must be one of {TIMINGS}, got {timing!r}")
+    cfg = SensingConfig() if cfg is None else cfg
+    scene_cfg = SceneConfig() if scene_cfg is None else scene_cfg
+    batch_size = min(int(batch_size), int(n_scenes))
+    k_scene, k_prompt, k_ep = jax.random.split(key, 3)
+    scenes = sample_scenes(k_scene, scene_cfg, int(n_scenes))
+    tasks = make_tasks(k_prompt, scenes, int(n_scenes), cfg.grid, backend)
+    keys = jax.random.split(k_ep, int(n_scenes))
+    episodes, compile_s = [], {}
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate")
+    for m in chosen:
+        if bar is not None:
+            bar.set_postfix(method=m.name)
+        rows, compile_s[m.name] = _run_method(m, scenes, tasks, keys, cfg, nets,
+                                              allow_untrained, batch_size, timing, robot, bar)
+        episodes += rows
+    if bar is not None:
+        bar.close()
+    untrained = _untrained(chosen, nets, allow_untrained)
+    settings = dict(n_scenes=int(n_scenes), methods=[m.name for m in chosen],
+                    batch_size=batch_size, timing=timing, sensing=cfg.to_dict(),
+                    robot=robot.to_dict(), untrained_nets=untrained,
+                    prompt_mismatch=int(sum(not t.prompt_ok for t in tasks)),
+                    device=jax.devices()[0].platform, jax=jax.__version__)
+    rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])
+            for m in chosen]
+    return EvalResult(rows=rows, episodes=episodes, settings=settings, compile_seconds=compile_s)
+
+
+def _untrained(chosen, nets, allow_untrained) -> list:
+    """Net kinds that ran without trained weights (flagged in the table)."""
+    from lgas_jax._src.checkpoint import WeightsNotFoundError, load_scorenet
+
+    out = []
+    for kind in sorted({m.net_kind for m in chosen if m.net_kind}):
+        if nets is not None and kind in nets:
+            continue
+        try:
+            load_scorenet(kind)
+        except WeightsNotFoundError:
+            out.append(kind)
+    return out
+
+
+# ----------------------------------------------------------------------------- command line
+
+PRESETS = ("paper", "smoke")
+
+
+def add_evaluate_args(p) -> None:
+    """Arguments of ``lgas evaluate`` (includes --out and --seed)."""
+    p.add_argument("--n-scenes", type=int, default=100, help="seeded scenes (default: 100)")
+    p.add_argument("--methods", default="all",
+                   help=f"comma-separated registry names, 'all' or 'paper' "
+                        f"({', '.join(methods_lib.METHODS)})")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument("--batch-size", type=int, default=10, help="scenes per vmapped call (10)")
+    p.add_argument("--timing", choices=TIMINGS, default="batched",
+                   help="planning time: amortized over a batch, or per episode run alone")
+    p.add_argument("--preset", choices=PRESETS, default="paper",
+                   help="paper: 320x180 camera, full GMM-MPC budget; smoke: 160x90 camera and "
+                        "smaller budgets (CPU checks)")
+    p.add_argument("--width", type=int, default=None, help="camera width (overrides preset)")
+    p.add_argument("--height", type=int, default=None, help="camera height (overrides preset)")
+    p.add_argument("--allow-untrained", action="store_true",
+                   help="run learned methods with random nets when no weights are shipped")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def config_from_args(args) -> SensingConfig:
+    from lgas_jax._src.camera import CameraConfig
+    from lgas_jax._src.gmm import MPCConfig
+
+    if args.preset == "smoke":
+        cfg = SensingConfig(cam=CameraConfig(width=160, height=90),
+                            mpc=MPCConfig(num_uniform=300, iterations=3, num_samples=150,
+                                          num_elites=50),
+                            cheap_mpc=CHEAP_MPC.replace(num_uniform=48, num_samples=24,
+                                                        num_elites=12))
+    else:
+        cfg = SensingConfig()
+    if args.width is not None or args.height is not None:
+        cfg = cfg.replace(cam=CameraConfig(width=args.width or cfg.cam.width,
+                                           height=args.height or cfg.cam.height))
+    return cfg
+
+
+def _methods_from_args(text: str):
+    if text == "all":
+        return None
+    if text == "paper":
+        return [n for n, m in methods_lib.METHODS.items() if m.paper]
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
+def cmd_evaluate(args, command: str | None = None) -> int:
+    """Run ``evaluate`` from parsed ``add_evaluate_args`` arguments and write ``args.out``.
+
+    command: the command line recorded beside the results (default: ``lgas`` + sys.argv[1:]).
+    """
+    cfg = config_from_args(args)
+    if command is None:
+        command = shlex.join(["lgas"] + sys.argv[1:])
+    res = evaluate(jax.random.PRNGKey(args.seed), args.n_scenes,
+                   _methods_from_args(args.methods), cfg=cfg, batch_size=args.batch_size,
+                   timing=args.timing, allow_untrained=args.allow_untrained,
+                   progress=not args.no_progress)
+    res.settings.update(seed=args.seed, preset=args.preset)
+    paths = report.write_results(res, args.out, command=command)
+    print(report.markdown_table(res))
+    print("wrote " + ", ".join(paths))
+    return 0
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m lgas_jax._src.pipeline.evaluate",
+                                description="Table I and the region-density figure (paper §V)")
+    add_evaluate_args(p)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = p.parse_args(argv)
+    return cmd_evaluate(args, shlex.join(["python", "-m", "lgas_jax._src.pipeline.evaluate"]
+                                         + argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

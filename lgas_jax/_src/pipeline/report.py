@@ -129,9 +129,8 @@ def density_figure_png(res, n_bins: int = 4) -> bytes:
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     for name in res.settings["methods"]:
         rows = [e for e in eps if e["method"] == name]
-        _, idx = density_bins([e["density"] for e in rows], n_bins) if False else (
-            None, np.clip(np.searchsorted(edges, [e["density"] for e in rows], side="right")
-                          - 1, 0, edges.size - 2))
+        idx = np.clip(np.searchsorted(edges, [e["density"] for e in rows], side="right") - 1,
+                      0, edges.size - 2)
         for ax, col, scale in zip(axes, ("success", "objects_moved", "viewpoints"),
                                   (100.0, 1.0, 1.0)):
             y = [scale * np.mean([r[col] for r, b in zip(rows, idx) if b == k])

@@ -1,0 +1,26 @@
+"""The shipped weights on fresh held-out scenes generated here (never seen in training)."""
+
+import jax
+import numpy as np
+
+from lgas_jax._src.checkpoint import load_scorenet
+from lgas_jax._src.datagen import make_samples
+from lgas_jax._src.nets import predict_coverage
+from lgas_jax._src.training import regression_metrics
+
+
+def test_shipped_scorers_predict_held_out_coverage():
+    s = make_samples(jax.random.PRNGKey(4242), 60, batch_scenes=6)
+    for kind, target, rmse_max in (("roi", s.coverage, 7.5), ("scene", s.scene_coverage, 5.0)):
+        net, variables = load_scorenet(kind)
+        preds = []
+        for i in range(0, len(s), 20):
+            sl = slice(i, i + 20)
+            preds.append(np.asarray(predict_coverage(
+                net, variables, s.grid[sl], s.roi[sl] if kind == "roi" else None, s.view[sl],
+                origin=s.origin[sl])))
+        m = regression_metrics(np.concatenate(preds), target)
+        base = float(np.sqrt(np.mean((target - target.mean()) ** 2))) * 100
+        assert m["rmse_points"] < rmse_max, (kind, m)
+        assert m["rmse_points"] < 0.6 * base, (kind, m, base)
+        assert m["spearman"] > 0.85, (kind, m)

@@ -75,6 +75,9 @@ def region_density(scene, roi) -> float:
 
 def make_tasks(key, scenes, n: int, grid, backend: str = "auto") -> list:
     """A prompt per scene, parsed and grounded like a user's (see the module doc)."""
+    from lgas_jax._src.language import parse_prompt
+
+    parse_prompt("show me behind the box", backend=backend)  # load the parser outside timing
     tasks = []
     for i in range(n):
         sc = scenes[i]

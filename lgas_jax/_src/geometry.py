@@ -49,6 +49,7 @@ def ray_box(o, d, half):
 
 
 def ray_sphere(o, d, radius):
+    """Sphere of ``radius`` at the origin."""
     a = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     b = o[0] * d[0] + o[1] * d[1] + o[2] * d[2]
     c = o[0] * o[0] + o[1] * o[1] + o[2] * o[2] - radius * radius

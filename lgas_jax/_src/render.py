@@ -14,7 +14,7 @@ from flax import struct
 
 from lgas_jax._src import geometry
 from lgas_jax._src.camera import CameraConfig, camera_rays, look_at_rotation
-from lgas_jax._src.catalog import BOX
+from lgas_jax._src.catalog import BOX, SPHERE
 from lgas_jax._src.scene import Scene, quat_to_mat, shelf_boxes
 
 SEG_SHELF, SEG_NONE = -1, -2
@@ -66,9 +66,13 @@ def trace(scene: Scene, origin, dirs):
     groups, pos, rot, size, kind, seg_of, active = primitives(scene)
     o_all = jnp.einsum("pj,pji->pi", origin - pos, rot)  # (P, 3): origin in each local frame
     ts = []
-    for k, a, b in groups:
-        d_l = [dirs @ rot[a:b, :, i].T for i in range(3)]  # (N, Pk) each
-        o_l = (o_all[a:b, 0], o_all[a:b, 1], o_all[a:b, 2])
+    for gi, (k, a, b) in enumerate(groups):
+        if gi == 0 or k == SPHERE:  # boards are axis-aligned and spheres round: no rotation
+            d_l = [dirs[:, i:i + 1] for i in range(3)]  # (N, 1) each, broadcast over Pk
+            o_l = tuple((origin - pos[a:b])[:, i] for i in range(3))
+        else:
+            d_l = [dirs @ rot[a:b, :, i].T for i in range(3)]  # (N, Pk) each
+            o_l = (o_all[a:b, 0], o_all[a:b, 1], o_all[a:b, 2])
         ts.append(jnp.where(active[a:b], geometry.intersect_local(k, o_l, d_l, size[a:b]),
                             jnp.inf))
     t_all = jnp.concatenate(ts, 1)
@@ -76,8 +80,10 @@ def trace(scene: Scene, origin, dirs):
     t = jnp.min(t_all, 1)
     hit = jnp.isfinite(t)
     tj = jnp.where(hit, t, 0.0)
-    p_l = jnp.einsum("nj,nji->ni", origin + tj[:, None] * dirs - pos[j], rot[j])
-    n = jnp.einsum("nij,nj->ni", rot[j], geometry.normal_local(kind[j], p_l, size[j]))
+    # broadcast-multiply-sum, not einsum: XLA:CPU runs a batched (1x3)@(3x3) dot per ray slowly
+    rj = rot[j]
+    p_l = ((origin + tj[:, None] * dirs - pos[j])[:, :, None] * rj).sum(1)
+    n = (rj * geometry.normal_local(kind[j], p_l, size[j])[:, None, :]).sum(2)
     return t, jnp.where(hit, seg_of[j], SEG_NONE), jnp.where(hit[:, None], n, 0.0)
 
 

@@ -26,4 +26,13 @@ from lgas_jax._src.language import (DIRECTIONS, Command, PromptError, Roi, descr
                                     roi_mask)
 from lgas_jax._src.samples import DatasetError, Samples, generate_dataset, load_split
 
+from lgas_jax._src.checkpoint import load_checkpoint, load_scorenet
+from lgas_jax._src.distributed import make_mesh
+from lgas_jax._src.nets import NetConfig, ROIScoreNet, ScoreNet, predict_coverage, viewpoint_scorer
+from lgas_jax._src.pipeline import METHODS, EpisodeResult, SensingConfig, run_episode
+from lgas_jax._src.pipeline.evaluate import evaluate
+from lgas_jax._src.plots import coverage_figure, episode_figures, images_figure
+from lgas_jax._src.plots_scene import scene_figure
+from lgas_jax._src.training import TrainConfig, fit
+
 __version__ = "0.1.0"

@@ -1,35 +1,174 @@
-"""The command line: real output files; bad input exits 2 with one line."""
+"""The command line: real output files; bad input exits 2 with one line, no traceback."""
 
 import json
 import os
 import subprocess
 import sys
+import time
 
+import matplotlib.image as mpimg
 import numpy as np
+import pytest
+
+from lgas_jax._src.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _lgas(*args, cwd=None):
+def _lgas(*args, cwd=None, timeout=600):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
     return subprocess.run([sys.executable, "-m", "lgas_jax._src.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
+                          text=True, cwd=cwd, timeout=timeout, env=env)
+
+
+def _one_line(stderr: str) -> str:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    return lines[0]
+
+
+def _png(path, shape=None):
+    img = mpimg.imread(path)
+    if shape is not None:
+        assert img.shape[:2] == shape, (path, img.shape)
+    assert img[..., :3].std() > 0.03, f"{path} looks blank"
+    return img
 
 
 def test_render_writes_the_overview(tmp_path):
     out = tmp_path / "r"
     p = _lgas("render", "--out", str(out))
     assert p.returncode == 0, p.stderr
-    import matplotlib.image as mpimg
-
-    img = mpimg.imread(out / "overview.png")
-    assert img.shape[:2] == (180, 320)
+    _png(out / "overview.png", (180, 320))
     info = json.loads((out / "overview.json").read_text())
     assert "purple pringles can" in p.stdout
     assert len(info["visible"]) >= 5
-    assert img.std() > 0.05  # not a blank image
 
 
-def test_bad_arguments_exit_2_with_one_line(tmp_path):
-    for args in (["render", "--width", "-3"], ["render", "--width", "abc"], ["nonsense"]):
+def test_demo_end_to_end(tmp_path):
+    """`lgas demo` on the embedded scene with the shipped weights: what it prints and writes."""
+    out = tmp_path / "demo"
+    t0 = time.perf_counter()
+    p = _lgas("demo", "--out", str(out))
+    wall = time.perf_counter() - t0
+    assert p.returncode == 0, p.stderr[-3000:]
+    # the issue's budget, compile included (measured ~35-55 s on 2 shared cores)
+    assert wall < 120, f"lgas demo took {wall:.0f} s"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["prompt"] == "show me behind the purple cylinder" and s["prompt_origin"] == "default"
+    assert s["parsed"]["direction"] == "behind" and s["parsed"]["anchor_words"] == [
+        "purple", "cylinder"]
+    assert s["anchor"]["label"] == "purple pringles can"
+    assert 'anchor: "purple cylinder" -> obj_' in p.stdout and "direction: behind" in p.stdout
+    # every step printed, every image written, numbers consistent
+    steps = s["steps"]
+    assert len(steps) >= 1 and s["unique_viewpoints"] >= 1
+    assert len(s["images"]) == len(steps) + 1 and s["images"][0] == "overview.png"
+    for k, st in enumerate(steps, start=1):
+        assert f"I{k} " in p.stdout or f"I{k:<2d}" in p.stdout
+        _png(out / st["image"], (180, 320))
+        assert 0.0 <= st["coverage"] <= 1.0
+        assert (st["removed"] is None) == (st["removed_label"] is None)
+    cov = [s["coverage0"]] + [st["coverage"] for st in steps]
+    assert np.all(np.diff(cov) >= -1e-6), "coverage never falls: labels only rise"
+    assert s["final_coverage"] == pytest.approx(cov[-1])
+    assert s["success"] == (s["final_coverage"] >= s["c_max"])
+    assert s["objects_moved"] == sum(st["removed"] is not None for st in steps)
+    assert sum(len(v) for v in s["removed_per_viewpoint"]) == s["objects_moved"]
+    assert s["roi"]["voxels"] > 0 and len(s["roi"]["box"]) == 2
+    assert s["seconds"]["compile"] > 0 and s["seconds"]["planning"] > 0
+    for name in ("overview", "images_sheet", "coverage_plot", "scene_figure"):
+        _png(out / s["files"][name])
+    _png(out / "overview.png", (180, 320))
+    assert ("SUCCESS" if s["success"] else "FAILED") in p.stdout
+
+
+def test_bad_prompt_exits_2_with_one_line(tmp_path):
+    for prompt, words in (("show me the moon", "direction"),
+                          ("show me behind the red cylinder", "red"),
+                          ("show me behind the box", "ambiguous")):
+        p = _lgas("demo", prompt, "--out", str(tmp_path / "d"))
+        assert p.returncode == 2, (prompt, p.stderr)
+        line = _one_line(p.stderr)
+        assert line.startswith("lgas demo: ") and words in line, line
+    assert not (tmp_path / "d").exists(), "a bad prompt writes nothing"
+
+
+def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys):
+    for args in (["nonsense"], ["demo", "--method", "nope"]):  # the real process, once
         p = _lgas(*args)
         assert p.returncode == 2, (args, p.stderr)
-        lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
-        assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+        assert _one_line(p.stderr).startswith("lgas"), (args, p.stderr)
+    for args in (["render", "--width", "-3"], ["render", "--width", "abc"], ["demo", "a", "b"],
+                 ["demo", "--width", "1"], ["generate", "--shard-size", "7", "--samples", "10"],
+                 ["generate", "--devices", "64"], ["generate", "--devices", "0"],
+                 ["generate", "--samples", "0"], ["train"],
+                 ["train", "--data", str(tmp_path / "missing")],
+                 ["train", "--data", str(tmp_path), "--lr", "-1"],
+                 ["train", "--data", str(tmp_path), "--net", "[1]"],
+                 ["evaluate", "--n-scenes", "0"], ["evaluate", "--methods", "nope"],
+                 ["evaluate", "--timing", "sometimes"],
+                 ["bench", "--only", "nope"], ["bench", "--from", str(tmp_path)]):
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert _one_line(err).startswith("lgas"), (args, err)
+
+
+def test_every_command_explains_itself(capsys):
+    for cmd in ("demo", "render", "generate", "train", "evaluate", "bench"):
+        with pytest.raises(SystemExit) as e:
+            main([cmd, "--help"])
+        assert e.value.code == 0
+        text = capsys.readouterr().out
+        assert f"usage: lgas {cmd}" in text and "--out" in text, cmd
+        if cmd in ("generate", "train", "evaluate"):
+            assert "--seed" in text and "--devices" in text, cmd
+    assert main([]) == 2
+    assert "demo" in capsys.readouterr().out
+
+
+def test_bench_table_of_committed_results(capsys):
+    assert main(["bench", "--from", os.path.join(ROOT, "bench", "results")]) == 0
+    text = capsys.readouterr().out
+    assert "| render_cpu | render" in text and "mj_multiRay" in text
+    assert "| gmm_cpu | GMM refit" in text and "sklearn" in text
+
+
+def test_bench_runs_a_script(tmp_path):
+    out = tmp_path / "bench"
+    p = _lgas("bench", "--only", "blocking", "--out", str(out), "--no-progress", cwd=ROOT)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert (out / "blocking.json").exists() and (out / "blocking.log").exists()
+    table = (out / "table.md").read_text()
+    assert "blocking scores" in table and "NumPy" in table
+
+
+def test_generate_then_train(tmp_path, capsys):
+    """`lgas generate` makes a resumable dataset; `lgas train` trains on one (tiny net)."""
+    data = tmp_path / "data"
+    args = ["generate", "--samples", "12", "--shard-size", "4", "--situations", "1", "--views",
+            "4", "--batch-scenes", "1", "--width", "32", "--height", "18", "--out", str(data),
+            "--no-progress"]
+    assert main(args) == 0
+    manifest = json.loads((data / "manifest.json").read_text())
+    assert manifest["n_samples"] == 12 and manifest["complete"]
+    assert main(args) == 0  # rerun: complete already, same manifest
+    assert json.loads((data / "manifest.json").read_text()) == manifest
+
+    sys.path.insert(0, os.path.dirname(__file__))
+    from synthetic_data import SMALL_VOXEL, make_synthetic
+
+    from lgas_jax._src import samples as S
+
+    syn = tmp_path / "syn"
+    S.generate_dataset(syn, lambda key, i: make_synthetic(key, 24, samples_per_scene=3,
+                                                          scene_id_offset=100 * i),
+                       144, 24, seed=0, config={"voxel": SMALL_VOXEL}, progress=False)
+    capsys.readouterr()
+    net = json.dumps({"channels": [4, 8], "latent_channels": 4, "latent": 32})
+    assert main(["train", "--data", str(syn), "--kind", "roi", "--out", str(tmp_path / "run"),
+                 "--epochs", "1", "--batch", "32", "--net", net, "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    summary = json.loads(out[:out.rindex("}") + 1])
+    assert summary["kind"] == "roi" and summary["epoch"] == 1 and "test" in summary
+    assert (tmp_path / "run" / "best.msgpack").exists()

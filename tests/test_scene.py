@@ -71,7 +71,7 @@ def test_catalog_has_what_the_paper_needs():
 
 def test_default_scene_is_fixed_and_round_trips():
     s = default_scene()
-    assert int(s.active.sum()) == 20
+    assert int(s.active.sum()) == 17
     again = scene_from_dict(scene_to_dict(s))
     for a, b in zip(jax.tree_util.tree_leaves(s), jax.tree_util.tree_leaves(again)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

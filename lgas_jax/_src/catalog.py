@@ -54,17 +54,17 @@ class Item:
 
 CATALOG: tuple[Item, ...] = (
     # large objects (placed toward the front, paper §IV)
-    Item("cereal box", "box", BOX, (0.030, 0.080, 0.110), (0.045, 0.120, 0.150), True,
+    Item("cereal box", "box", BOX, (0.030, 0.090, 0.110), (0.045, 0.140, 0.150), True,
          ("red", "yellow", "blue", "green", "white")),
-    Item("storage box", "box", BOX, (0.055, 0.070, 0.060), (0.080, 0.110, 0.100), True,
+    Item("storage box", "box", BOX, (0.060, 0.080, 0.070), (0.100, 0.130, 0.110), True,
          ("brown", "grey", "white", "blue", "black")),
-    Item("bottle", "cylinder", CYLINDER, (0.035, 0.090, 0.0), (0.045, 0.130, 0.0), True,
+    Item("bottle", "cylinder", CYLINDER, (0.038, 0.090, 0.0), (0.050, 0.130, 0.0), True,
          ("green", "blue", "white", "purple", "cyan")),
     Item("pringles can", "cylinder", CYLINDER, (0.037, 0.110, 0.0), (0.042, 0.125, 0.0), True,
          ("red", "green", "purple", "yellow")),
-    Item("jar", "cylinder", CYLINDER, (0.050, 0.070, 0.0), (0.065, 0.100, 0.0), True,
+    Item("jar", "cylinder", CYLINDER, (0.055, 0.070, 0.0), (0.070, 0.100, 0.0), True,
          ("white", "yellow", "pink", "orange", "purple")),
-    Item("ball", "ball", SPHERE, (0.055, 0.0, 0.0), (0.075, 0.0, 0.0), True,
+    Item("ball", "ball", SPHERE, (0.060, 0.0, 0.0), (0.080, 0.0, 0.0), True,
          ("red", "blue", "yellow", "green", "pink", "orange")),
     Item("thermos", "capsule", CAPSULE, (0.035, 0.070, 0.0), (0.045, 0.100, 0.0), True,
          ("black", "grey", "red", "blue", "green")),

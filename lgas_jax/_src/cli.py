@@ -1,4 +1,12 @@
-"""The ``lgas`` command line. Bad arguments or prompts: exit code 2 and one line, no traceback."""
+"""The ``lgas`` command line: demo, render, generate, train, evaluate, bench.
+
+Flags mean the same everywhere: ``--out`` the output folder, ``--seed`` the random seed of the
+work itself, ``--scene-seed`` a random scene instead of the embedded default, ``--devices`` how
+many accelerators a batched job may use, ``--no-progress`` no progress bars. A user mistake (bad
+argument, bad prompt, missing dataset) exits with code 2 and ONE line on stderr, no traceback
+(``LGAS_DEBUG=1`` re-raises it for a developer). Arguments are checked before any compile, so
+a mistake costs seconds, not a minute.
+"""
 
 from __future__ import annotations
 
@@ -17,14 +25,17 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message} (see --help)")
 
 
-def _add_common(p, out_default: str):
-    p.add_argument("--out", default=out_default, help=f"output folder (default: {out_default})")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+def _add_out(p, default: str):
+    p.add_argument("--out", default=default, help=f"output folder (default: {default})")
+
+
+def _add_seed(p, what: str):
+    p.add_argument("--seed", type=int, default=0, help=f"random seed of {what} (default: 0)")
 
 
 def _add_scene(p):
     p.add_argument("--scene-seed", type=int, default=None,
-                   help="render a random scene from this seed instead of the default scene")
+                   help="use a random scene from this seed instead of the embedded default scene")
 
 
 def _add_camera(p, width=320, height=180):
@@ -32,37 +43,131 @@ def _add_camera(p, width=320, height=180):
     p.add_argument("--height", type=int, default=height, help=f"image height in pixels ({height})")
 
 
+def _add_devices(p, sharded: bool = True):
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="data-parallel over the first N devices JAX sees (default: one device, "
+                        "no mesh)" + ("" if sharded else "; this command does not shard yet, "
+                                      "so N > 1 runs on one device with a warning"))
+
+
+def _add_progress(p):
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+_EPILOG = ("examples:\n"
+           "  lgas demo                                  the embedded scene, default prompt\n"
+           '  lgas demo "show me left of the grey box"   your own prompt\n'
+           "  lgas demo --scene-seed 7                   a random scene, generated prompt\n"
+           "  lgas render --out out/render               just the overview image I0\n"
+           "  lgas generate --samples 10000 --out data   training data (resumable)\n"
+           "  lgas train --data data --kind roi --out runs/roi\n"
+           "  lgas evaluate --n-scenes 100 --out results Table I and the density figure\n"
+           "  lgas bench                                 throughput table of bench/*.py\n"
+           "run 'lgas COMMAND --help' for the options of a command")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="lgas", description=(
-        "Language-guided active sensing of confined, cluttered shelves (JAX + MuJoCo)."))
+    import textwrap
+
+    parser = _Parser(prog="lgas", formatter_class=argparse.RawDescriptionHelpFormatter,
+                     description=textwrap.fill(
+                         "Language-guided active sensing of confined, cluttered shelves (JAX + "
+                         "MuJoCo): a person names a region (\"show me behind the purple "
+                         "cylinder\"), the robot picks viewpoints with ROI-ScoreNet + GMM-MPC "
+                         "and removes the objects that block the view.", 79),
+                     epilog=_EPILOG)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    p = sub.add_parser("render", help="write the overview image I0 of a scene and list what it shows",
+
+    from lgas_jax._src.cli_demo import add_demo_args
+
+    p = sub.add_parser("demo", help="one sensing episode on the embedded scene, with images, "
+                                    "plots and summary.json",
+                       description="Run the whole pipeline (paper Alg. 2) once: overview I0, "
+                                   "prompt -> anchor + direction -> ROI, GMM-MPC viewpoints "
+                                   "scored by the shipped ROI-ScoreNet, blocking-object "
+                                   "removal, restoration. Prints every step and writes "
+                                   "overview.png, images/I01.png..., images.png (all images, "
+                                   "ROI drawn), coverage.png, scene3d.png and summary.json.")
+    add_demo_args(p)
+
+    p = sub.add_parser("render", help="write the overview image I0 of a scene and list what it "
+                                      "shows",
                        description="Render the overview image I0 (Alg. 2, line 3) of the default "
                                    "scene, or of a random scene with --scene-seed, and print the "
-                                   "objects it shows.")
-    _add_common(p, "out/render")
+                                   "objects it shows (the words a prompt can use).")
+    _add_out(p, "out/render")
     _add_scene(p)
     _add_camera(p)
 
     p = sub.add_parser("generate", help="make a training dataset (shards + manifest, resumable)",
-                       description="Generate ROI-ScoreNet/ScoreNet training samples from many "
-                                   "random simulated shelves at once (paper section IV). An "
-                                   "interrupted run continues where it stopped when rerun with "
-                                   "the same arguments; the result is identical.")
-    _add_common(p, "data/samples")
+                       description="Generate ROI-ScoreNet/ScoreNet training samples "
+                                   "(S^t, S_ROI, v, c) from many random simulated shelves at once "
+                                   "(paper section IV). An interrupted run continues where it "
+                                   "stopped when rerun with the same arguments; the result is "
+                                   "identical.")
+    _add_out(p, "data/samples")
+    _add_seed(p, "the scenes and samples")
     p.add_argument("--samples", type=int, default=10000, help="number of samples (10000)")
-    p.add_argument("--shard-size", type=int, default=500, help="samples per shard file (500)")
+    p.add_argument("--shard-size", type=int, default=500,
+                   help="samples per shard file; a multiple of situations x views (500)")
     p.add_argument("--batch-scenes", type=int, default=16,
                    help="scenes simulated at once (vmap); raise it on a GPU (16)")
     _add_camera(p)
     p.add_argument("--situations", type=int, default=2, help="situations per scene (2)")
     p.add_argument("--views", type=int, default=5, help="labelled views per situation (5)")
+    _add_devices(p)
+    _add_progress(p)
+
+    from lgas_jax._src.cli_train import add_train_args
 
     p = sub.add_parser("train", help="train ROI-ScoreNet or ScoreNet on a generated dataset",
-                       description="Train a scorer; see the options below. Resumes a run found "
-                                   "in --out.", add_help=False)
-    p.add_argument("rest", nargs=argparse.REMAINDER)
+                       description="Train a viewpoint scorer with Adam on MSE, validating every "
+                                   "epoch and keeping the best model (OUT/best.msgpack + "
+                                   "best.json) with its held-out test metrics. Rerunning the "
+                                   "same command resumes from the latest epoch checkpoint.")
+    add_train_args(p)
+    _add_devices(p)
+
+    from lgas_jax._src.pipeline.evaluate import add_evaluate_args
+
+    p = sub.add_parser("evaluate", help="the paper's Table I and region-density figure",
+                       description="Run every sensing method on N seeded random scenes with "
+                                   "generated prompts (paper section V) and write table.md, "
+                                   "table.csv (beside the paper's Table I), episodes.csv, "
+                                   "density.png and run.json to --out.")
+    add_evaluate_args(p)
+    # evaluate's own arguments get --devices once it shards episodes; until then the flag is
+    # accepted and validated here, and N > 1 warns
+    sharded = any("--devices" in a.option_strings for a in p._actions)
+    if not sharded:
+        _add_devices(p, sharded=False)
+    p.set_defaults(devices_sharded=sharded)
+
+    from lgas_jax._src.cli_bench import add_bench_args
+
+    p = sub.add_parser("bench", help="run the throughput benchmarks in bench/ and print a table",
+                       description="Run bench/*.py (render, observe, generate, train, gmm, "
+                                   "blocking, parse, plan), each writing OUT/NAME.json, and "
+                                   "print one table: ours against the reference a user would "
+                                   "otherwise pick, measured in the same run, compile apart.")
+    add_bench_args(p)
     return parser
+
+
+def check_devices(args, sharded: bool = True):
+    """Start the multi-host runtime when launched as several processes (before any JAX work),
+    then validate ``--devices`` against the devices JAX sees. Returns N or None (one device)."""
+    from lgas_jax._src.distributed import make_mesh, maybe_initialize_distributed
+
+    maybe_initialize_distributed()
+    n = getattr(args, "devices", None)
+    if n is None:
+        return None
+    make_mesh(n)  # ValueError with what is visible -> exit 2, one line
+    if n > 1 and not sharded:
+        print(f"lgas {args.command}: this command does not shard over devices yet; running on "
+              "one device", file=sys.stderr)
+    return n
 
 
 def _scene(args):
@@ -81,7 +186,7 @@ def _camera(args):
     try:
         return CameraConfig(width=args.width, height=args.height)
     except ValueError as e:
-        raise UsageError(str(e)) from None
+        raise UsageError(f"lgas {args.command}: {e}") from None
 
 
 def object_label(scene, k: int) -> str:
@@ -99,7 +204,8 @@ def cmd_render(args) -> int:
     from lgas_jax._src.render import render
     from lgas_jax._src.views import initial_viewpoint
 
-    scene, cam = _scene(args), _camera(args)
+    cam = _camera(args)
+    scene = _scene(args)
     view = initial_viewpoint(scene)
     r = render(scene, view, cam)
     os.makedirs(args.out, exist_ok=True)
@@ -118,8 +224,10 @@ def cmd_render(args) -> int:
         label = object_label(scene, int(k))
         visible.append(dict(slot=int(k), label=label, pixels=int(c)))
         print(f"  obj_{k:<3d} {label:<32s} {100 * c / seg.size:5.1f}% of the image")
-    with open(os.path.join(args.out, "overview.json"), "w") as f:
-        json.dump(dict(view=np.asarray(view).tolist(), visible=visible), f, indent=1)
+    from lgas_jax._src.fileio import atomic_write_json
+
+    atomic_write_json(os.path.join(args.out, "overview.json"),
+                      dict(view=np.asarray(view).tolist(), visible=visible))
     print(f"wrote {path}")
     return 0
 
@@ -127,16 +235,20 @@ def cmd_render(args) -> int:
 def cmd_generate(args) -> int:
     from lgas_jax._src.datagen import SampleConfig, generate
 
+    if args.samples < 1 or args.shard_size < 1 or args.batch_scenes < 1:
+        raise UsageError("lgas generate: --samples, --shard-size and --batch-scenes must be "
+                         "positive")
     try:
         cfg = SampleConfig(cam=_camera(args), situations=args.situations,
                            views_per_situation=args.views)
     except ValueError as e:
-        raise UsageError(str(e)) from None
-    if args.samples < 1 or args.shard_size < 1 or args.batch_scenes < 1:
-        raise UsageError("lgas generate: --samples, --shard-size and --batch-scenes must be "
-                         "positive")
+        raise UsageError(f"lgas generate: {e}") from None
+    if args.shard_size % cfg.per_scene:
+        raise UsageError(f"lgas generate: --shard-size {args.shard_size} must be a multiple of "
+                         f"--situations x --views = {cfg.per_scene} (no scene spans two shards)")
+    devices = check_devices(args)
     manifest = generate(args.out, args.samples, args.seed, cfg, args.shard_size,
-                        args.batch_scenes)
+                        args.batch_scenes, progress=not args.no_progress, devices=devices)
     print(json.dumps({k: manifest.get(k) for k in ("n_samples", "num_shards", "counts",
                                                     "complete")}))
     print(f"wrote {args.out}/manifest.json")
@@ -144,20 +256,42 @@ def cmd_generate(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from lgas_jax._src import train_cli
+    from lgas_jax._src.cli_train import cmd_train as run
 
-    try:
-        train_cli.main(args.rest, prog="lgas train")
-    except SystemExit as e:  # argparse inside train_cli: --help (0) or a bad argument (2)
-        return int(e.code or 0)
-    return 0
+    return run(args, check_devices(args))
 
 
-COMMANDS = {"render": cmd_render, "generate": cmd_generate, "train": cmd_train}
+def cmd_evaluate(args) -> int:
+    import shlex
+
+    from lgas_jax._src.pipeline.evaluate import cmd_evaluate as run
+
+    for name in ("n_scenes", "batch_size"):
+        if getattr(args, name) < 1:
+            raise UsageError(f"lgas evaluate: --{name.replace('_', '-')} must be positive")
+    check_devices(args, sharded=args.devices_sharded)
+    return run(args, command=shlex.join(["lgas"] + sys.argv[1:]))
+
+
+def cmd_bench(args) -> int:
+    from lgas_jax._src.cli_bench import cmd_bench as run
+
+    return run(args)
+
+
+def cmd_demo(args) -> int:
+    from lgas_jax._src.cli_demo import cmd_demo as run
+
+    return run(args)
+
+
+COMMANDS = {"demo": cmd_demo, "render": cmd_render, "generate": cmd_generate,
+            "train": cmd_train, "evaluate": cmd_evaluate, "bench": cmd_bench}
 
 
 def main(argv=None) -> int:
     parser = build_parser()
+    args = None
     try:
         args = parser.parse_args(argv)
         if args.command is None:
@@ -167,15 +301,24 @@ def main(argv=None) -> int:
     except UsageError as e:
         print(str(e), file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"lgas {getattr(args, 'command', '')}: interrupted".replace("  ", " "),
+              file=sys.stderr)
+        return 130
     except _user_errors() as e:
         if os.environ.get("LGAS_DEBUG"):
             raise
-        print(f"lgas {args.command}: {e}".replace("\n", " "), file=sys.stderr)
+        msg = " ".join(str(e).split())  # one line, whatever the message holds
+        print(f"lgas {args.command}: {msg}", file=sys.stderr)
         return 2
 
 
 def _user_errors():
-    errors = [UsageError, ValueError, FileNotFoundError]
+    """Exceptions that are the user's to fix: a bad prompt, value, path or data/weights file."""
+    from lgas_jax._src.checkpoint import CheckpointError
+    from lgas_jax._src.samples import DatasetError
+
+    errors = [UsageError, ValueError, FileNotFoundError, DatasetError, CheckpointError]
     try:
         from lgas_jax._src.language import PromptError
         errors.insert(0, PromptError)
@@ -185,4 +328,8 @@ def _user_errors():
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m lgas_jax._src.cli`: run the imported module's main, so that the UsageError
+    # the command modules raise is the very class caught there (not a __main__ copy)
+    from lgas_jax._src.cli import main as _main
+
+    sys.exit(_main())

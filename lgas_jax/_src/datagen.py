@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from lgas_jax._src import distributed
 from lgas_jax._src.camera import CameraConfig
 from lgas_jax._src.language.roi import roi_box, roi_mask, roi_nonempty
 from lgas_jax._src.samples import Samples
@@ -140,27 +141,78 @@ def _scene_samples(key, scene, cfg: SampleConfig):
     return jax.lax.map(lambda k: _situation(k, scene, cfg), keys)
 
 
+_plain_batch = jax.vmap(_scene_samples, in_axes=(0, 0, None))
+
+
+def _plan(n_scenes: int, c: int, mesh) -> list:
+    """The calls of ``make_samples``: (start, stop, where) over scenes [start, stop).
+
+    The scenes fall into the 1-device run's chunks [j c, (j + 1) c), the last one maybe short.
+    Without a mesh each chunk is one plain vmapped call (where None). With a mesh, mesh.size
+    chunks at a time run as one sharded call (where "mesh"), one chunk per device, so every
+    device runs the 1-device program on the same chunk (bit-identical results; XLA's batched
+    kernels are not bitwise batch-size invariant); fewer than mesh.size full chunks left are
+    one sharded call padded with whole chunks; a short last chunk runs with its own shape on
+    one device (where: that device, idle in the padding), exactly as in the 1-device run.
+    """
+    if mesh is None:
+        return [(a, min(a + c, n_scenes), None) for a in range(0, n_scenes, c)]
+    group, full = mesh.size * c, n_scenes // c
+    calls = [(a, a + group, "mesh") for a in range(0, full // mesh.size * group, group)]
+    start, k = full // mesh.size * group, full % mesh.size
+    if k:
+        calls.append((start, start + k * c, "mesh"))
+    start += k * c
+    if start < n_scenes:  # a process can only dispatch to its own devices
+        local = [d for d in mesh.devices.flat if d.process_index == jax.process_index()]
+        calls.append((start, n_scenes, local[k % len(local)]))
+    return calls
+
+
 def make_samples(key, n: int, cfg: SampleConfig | None = None, scene_offset: int = 0,
-                 batch_scenes: int = 16, progress=None) -> Samples:
+                 batch_scenes: int = 16, progress=None, devices: int | None = None,
+                 mesh=None) -> Samples:
     """``n`` training samples from ceil(n / cfg.per_scene) fresh random scenes.
 
     Scenes are processed ``batch_scenes`` at a time (vmap); scene ids run from
     ``scene_offset``. Same key, same samples. progress: optional callable(done_samples).
+    devices / mesh: data-parallel over this many devices (``distributed.make_mesh``) or over
+    ``mesh``: batch_scenes scenes per device at a time, the scene batches split over the
+    "batch" axis. The samples are bit-identical to the 1-device run with the same key and
+    batch_scenes, for any device count (see ``_plan``).
     """
     cfg = SampleConfig() if cfg is None else cfg
     if not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
+    if not isinstance(batch_scenes, (int, np.integer)) or batch_scenes < 1:
+        raise ValueError(f"batch_scenes must be a positive integer, got {batch_scenes!r}")
+    mesh = distributed.resolve_mesh(devices, mesh)
     n_scenes = math.ceil(n / cfg.per_scene)
     k_scenes, k_samples = jax.random.split(key)
     scenes = sample_scenes(k_scenes, cfg.scene, n_scenes)
     keys = jax.random.split(k_samples, n_scenes)
-    batched = jax.vmap(_scene_samples, in_axes=(0, 0, None))
+    calls = _plan(n_scenes, int(batch_scenes), mesh)
+
+    def launch(i):  # dispatch call i asynchronously -> (stop, device outputs)
+        a, b, where = calls[i]
+        sub = jax.tree_util.tree_map(lambda x: x[a:b], (keys, scenes))
+        if where is None:
+            return b, _plain_batch(*sub, cfg)
+        if where != "mesh":
+            return b, _plain_batch(*jax.device_put(sub, where), cfg)
+        # a padded call: whole padding chunks behind the real ones, dropped below
+        sub, _ = distributed.pad_batch(sub, mesh.size * int(batch_scenes))
+        sharded = distributed.sharded_vmap(_scene_samples, mesh, (0, 0), cfg=cfg)
+        return b, sharded(*distributed.shard_batch(sub, mesh))
+
     parts = []
-    for a in range(0, n_scenes, batch_scenes):
-        b = min(a + batch_scenes, n_scenes)
-        sub = jax.tree_util.tree_map(lambda x: x[a:b], scenes)
-        out = jax.device_get(batched(keys[a:b], sub, cfg))
-        parts.append(out)
+    pending = launch(0)
+    for i in range(len(calls)):
+        b, out = pending
+        # keep one call in flight while this one is copied to the host (devices idle less)
+        pending = launch(i + 1) if i + 1 < len(calls) else None
+        real = b - calls[i][0]
+        parts.append(jax.tree_util.tree_map(lambda x: x[:real], distributed.to_host(out)))
         if progress is not None:
             progress(min(b * cfg.per_scene, n))
     labels, roi, views, cov, scov, origin = (np.concatenate([p[i] for p in parts])
@@ -176,11 +228,15 @@ def make_samples(key, n: int, cfg: SampleConfig | None = None, scene_offset: int
 
 
 def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = None,
-             shard_size: int = 500, batch_scenes: int = 16, progress: bool = True) -> dict:
+             shard_size: int = 500, batch_scenes: int = 16, progress: bool = True,
+             devices: int | None = None, mesh=None) -> dict:
     """``lgas generate``: a sharded, checksummed, resumable dataset of ``n_samples`` samples.
 
     Shard i holds shard_size / cfg.per_scene whole scenes with ids from i * that number, so no
-    scene spans two shards and the split by scene is clean. Returns the manifest.
+    scene spans two shards and the split by scene is clean. devices / mesh: as in
+    ``make_samples``; the shards (and their checksums) are the same for any device count.
+    Each shard is one ``make_samples`` call, so all devices are busy when a shard's scenes
+    (shard_size / per_scene) are a multiple of batch_scenes x devices. Returns the manifest.
     """
     from lgas_jax._src.samples import generate_dataset
 
@@ -189,10 +245,11 @@ def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = 
         raise ValueError(f"shard_size {shard_size} must be a multiple of the samples per scene "
                          f"({cfg.per_scene} = situations x views_per_situation)")
     scenes_per_shard = shard_size // cfg.per_scene
+    mesh = distributed.resolve_mesh(devices, mesh)  # validated once, before any work
 
     def make_fn(key, i):
         return make_samples(key, shard_size, cfg, scene_offset=i * scenes_per_shard,
-                            batch_scenes=batch_scenes)
+                            batch_scenes=batch_scenes, mesh=mesh)
 
     return generate_dataset(out_dir, make_fn, n_samples, shard_size, seed, cfg.to_dict(),
                             progress=progress)

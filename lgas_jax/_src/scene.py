@@ -22,7 +22,7 @@ from lgas_jax._src.catalog import BOX, CAPSULE, CYLINDER, SPHERE
 _GAP = 0.008
 _WALL_GAP = 0.006
 _HEAD_ROOM = 0.012
-_CANDIDATES = 96  # placement tries per object, evaluated in one vectorized batch
+_CANDIDATES = 256  # placement tries per object, evaluated in one vectorized batch
 
 
 def _check_range(name: str, value, lo_ok: float = 0.0, integer: bool = False):
@@ -48,7 +48,9 @@ class SceneConfig:
     (+x); shelf_elevation: interior bottom above the floor; num_objects: inclusive range;
     slot_types: primitive type of each object slot (static, see module doc);
     lying_prob: chance that an object that may lie is placed on its side;
-    front_fraction: large objects go into this front part of the depth when they fit.
+    front_fraction: large objects go into this front part of the depth when they fit;
+    large_weight: how much likelier a large catalog item is than a small one for a slot
+    (clutter: the paper's large objects "block a majority of the view for any camera angle").
     """
 
     shelf_width: tuple = struct.field(pytree_node=False, default=(0.70, 1.40))
@@ -60,7 +62,8 @@ class SceneConfig:
     slot_types: tuple = struct.field(pytree_node=False, default=catalog.DEFAULT_SLOT_TYPES)
     board: float = struct.field(pytree_node=False, default=0.02)
     lying_prob: float = struct.field(pytree_node=False, default=0.25)
-    front_fraction: float = struct.field(pytree_node=False, default=0.55)
+    front_fraction: float = struct.field(pytree_node=False, default=0.45)
+    large_weight: float = struct.field(pytree_node=False, default=2.0)
 
     def __post_init__(self):
         for name in ("shelf_width", "shelf_height", "shelf_depth", "shelf_distance",
@@ -77,6 +80,8 @@ class SceneConfig:
             raise ValueError(f"SceneConfig.board must be in (0, 0.2) m, got {self.board!r}")
         if not (0.0 <= self.lying_prob <= 1.0):
             raise ValueError(f"SceneConfig.lying_prob must be in [0, 1], got {self.lying_prob!r}")
+        if not (math.isfinite(self.large_weight) and self.large_weight > 0):
+            raise ValueError(f"SceneConfig.large_weight must be positive, got {self.large_weight!r}")
         if not (0.0 < self.front_fraction <= 1.0):
             raise ValueError(f"SceneConfig.front_fraction must be in (0, 1], got "
                              f"{self.front_fraction!r}")
@@ -226,7 +231,8 @@ def _sample_scene(key, cfg: SceneConfig) -> Scene:
 
     # item per slot, among the catalog items of the slot's primitive type
     item_ok = types[:, None] == tab["geom"][None, :]  # (K, I)
-    item = jax.random.categorical(k_item, jnp.where(item_ok, 0.0, -jnp.inf), axis=-1)
+    prefer = jnp.where(tab["large"], math.log(cfg.large_weight), 0.0)[None, :]
+    item = jax.random.categorical(k_item, jnp.where(item_ok, prefer, -jnp.inf), axis=-1)
     t = jax.random.uniform(k_size, (K, 3))
     size = tab["size_lo"][item] + t * (tab["size_hi"][item] - tab["size_lo"][item])
     color = jax.random.categorical(k_col, jnp.where(tab["color_mask"][item], 0.0, -jnp.inf), -1)
@@ -240,13 +246,16 @@ def _sample_scene(key, cfg: SceneConfig) -> Scene:
     ext = jnp.stack([ex, ey], -1)
     yaw = jax.random.uniform(k_yaw, (K,), minval=-jnp.pi, maxval=jnp.pi)
 
-    # large objects first (they are harder to fit and go toward the front)
-    order = jnp.argsort(-(large.astype(jnp.float32) + jax.random.uniform(k_ord, (K,))))
+    # chosen slots first, large before small (harder to fit, and they go toward the front);
+    # unchosen slots follow as stand-ins for chosen ones that found no room
+    prio = 2.0 * chosen + large.astype(jnp.float32) + jax.random.uniform(k_ord, (K,))
+    order = jnp.argsort(-prio)
     depth = hi[0] - lo[0]
     n_front = 2 * _CANDIDATES // 3
 
     def place(i, carry):
         pos_xy, placed = carry
+        need = placed.sum() < n
         s = order[i]
         kc = jax.random.fold_in(k_place, i)
         cand = jax.random.uniform(kc, (_CANDIDATES, 2))
@@ -262,7 +271,7 @@ def _sample_scene(key, cfg: SceneConfig) -> Scene:
         free = ~jnp.any(hit & placed[None, :], axis=1)
         ok = inside & free
         j = jnp.argmax(ok)
-        put = chosen[s] & ok[j]
+        put = need & ok[j]
         pos_xy = pos_xy.at[s].set(jnp.where(put, xy[j], pos_xy[s]))
         return pos_xy, placed.at[s].set(put)
 
@@ -283,7 +292,8 @@ def sample_scene(key, cfg: SceneConfig | None = None) -> Scene:
     """Sample one shelf scene (paper §IV ranges). Same key, same scene.
 
     Objects rest on the shelf floor without interpenetration, with random yaw, some lying down,
-    large objects toward the front. A slot that cannot be placed stays inactive.
+    large objects toward the front. A chosen slot that finds no room is replaced by another
+    slot, so the count stays in range unless the shelf is full.
     """
     cfg = SceneConfig() if cfg is None else cfg
     if not isinstance(cfg, SceneConfig):

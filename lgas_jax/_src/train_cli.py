@@ -7,6 +7,7 @@ import json
 import shlex
 import sys
 
+from lgas_jax._src.distributed import maybe_initialize_distributed, resolve_mesh
 from lgas_jax._src.training import TrainConfig, train_from_dir
 
 
@@ -27,6 +28,9 @@ def build_parser(prog: str = "train_scorenet.py") -> argparse.ArgumentParser:
     p.add_argument("--net", default=None, metavar="JSON",
                    help='NetConfig overrides as JSON, e.g. \'{"channels": [8, 16]}\' (grid '
                         'shape and voxel always come from the dataset)')
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="data-parallel over the first N devices (--batch must be a multiple of "
+                        "N); default: one device")
     p.add_argument("--no-resume", action="store_true",
                    help="refuse to continue a run found in --out (default: resume it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -36,17 +40,21 @@ def build_parser(prog: str = "train_scorenet.py") -> argparse.ArgumentParser:
 def main(argv=None, prog: str = "train/train_scorenet.py") -> dict:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser(prog).parse_args(argv)
+    maybe_initialize_distributed()  # multi-host launches (srun, mpirun): before any JAX work
     try:
         cfg = TrainConfig(lr=args.lr, batch=args.batch, epochs=args.epochs,
                           patience=args.patience, seed=args.seed)
         overrides = json.loads(args.net) if args.net else None
         if overrides is not None and not isinstance(overrides, dict):
             raise ValueError("--net must be a JSON object")
+        mesh = resolve_mesh(args.devices)
+        if mesh is not None and args.batch % mesh.size:
+            raise ValueError(f"--batch {args.batch} must be a multiple of --devices {mesh.size}")
     except ValueError as e:
         build_parser(prog).error(str(e))
     meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
                           extra_meta={"command": shlex.join(["python", prog] + argv)},
-                          resume=not args.no_resume, progress=not args.no_progress)
+                          resume=not args.no_resume, progress=not args.no_progress, mesh=mesh)
     summary = {k: meta.get(k) for k in ("kind", "epoch", "epochs_run", "stopped_early", "val",
                                         "test", "data_checksum")}
     print(json.dumps(summary, indent=1))

@@ -22,6 +22,7 @@ import optax
 from flax import struct
 from tqdm.auto import tqdm
 
+from lgas_jax._src import distributed
 from lgas_jax._src import samples as samples_lib
 from lgas_jax._src.checkpoint import (CheckpointError, read_checkpoint, read_meta,
                                       restore_into, save_checkpoint, variables_template)
@@ -92,26 +93,53 @@ def regression_metrics(pred, target, mean_baseline: float | None = None) -> dict
     return out
 
 
-def _device_data(s: samples_lib.Samples, kind: str, use_roi: bool) -> dict:
-    return {"grid": jnp.asarray(s.grid, jnp.int8),
-            "roi": jnp.asarray(s.roi, bool) if use_roi else None,
-            "view": jnp.asarray(s.view, jnp.float32), "origin": jnp.asarray(s.origin, jnp.float32),
-            "target": jnp.asarray(getattr(s, TARGETS[kind]), jnp.float32)}
+def _device_data(s: samples_lib.Samples, kind: str, use_roi: bool, mesh=None) -> dict:
+    """The dataset as device arrays; with a mesh, a full copy on every device, so that each
+    device gathers its own slice of a batch locally (no exchange of samples between devices;
+    the default 10k-sample set is ~1.4 GB per copy)."""
+    host = {"grid": np.asarray(s.grid, np.int8), "roi": np.asarray(s.roi, bool) if use_roi
+            else None, "view": np.asarray(s.view, np.float32),
+            "origin": np.asarray(s.origin, np.float32),
+            "target": np.asarray(getattr(s, TARGETS[kind]), np.float32)}
+    if mesh is None:
+        return jax.tree_util.tree_map(jnp.asarray, host)
+    return distributed.replicate(host, mesh)
+
+
+def _take(data, idx):
+    return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), data)
 
 
 @jax.jit
 def gather(data, idx):
     """The batch ``idx`` (B,) of device-resident ``data``; a separate jit so that the train
     step's compile does not depend on the dataset size."""
-    return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), data)
+    return _take(data, idx)
+
+
+@functools.lru_cache(maxsize=8)
+def sharded_gather(mesh):
+    """``gather`` for a dataset replicated over ``mesh``: the batch comes out split over the
+    mesh, each device taking its rows from its own copy."""
+    return jax.jit(_take, out_shardings=distributed.batch_sharding(mesh))
+
+
+def _check_batch(batch: int, mesh) -> None:
+    if mesh is not None and batch % mesh.size:
+        raise ValueError(f"batch {batch} must be a multiple of the {mesh.size} devices (each "
+                         f"device takes batch / devices samples)")
 
 
 @functools.lru_cache(maxsize=16)
-def make_step_fns(net, lr: float):
+def make_step_fns(net, lr: float, mesh=None):
     """(tx, step, predict) for ``net``; cached so that repeated fits reuse the compiles.
 
     step(params, batch_stats, opt_state, batch) -> (params, batch_stats, opt_state, loss);
     predict(variables, batch) -> (B,) with BatchNorm in inference mode.
+    mesh: data parallel over it (GSPMD): the batch (B a multiple of mesh.size) split over the
+    devices, params, BatchNorm statistics and optimizer state replicated. The loss and the
+    BatchNorm moments are means over the whole batch, so XLA all-reduces them and the gradients
+    are averaged over devices: the same update as on one device, up to float rounding.
     """
     tx = optax.adam(lr)
 
@@ -130,16 +158,28 @@ def make_step_fns(net, lr: float):
         return net.apply(variables, b["grid"], b["roi"], b["view"], b["origin"], train=False)
 
     donate = () if jax.default_backend() == "cpu" else (0, 1, 2)  # CPU ignores donation, warns
-    return tx, jax.jit(step, donate_argnums=donate), jax.jit(predict)
+    if mesh is None:
+        return tx, jax.jit(step, donate_argnums=donate), jax.jit(predict)
+    rep, split = distributed.replicated(mesh), distributed.batch_sharding(mesh)
+    # replicated outputs (loss, predictions) read back on every host without a gather
+    step = jax.jit(step, in_shardings=(rep, rep, rep, split), out_shardings=rep,
+                   donate_argnums=donate)
+    return tx, step, jax.jit(predict, in_shardings=(rep, split), out_shardings=rep)
 
 
-def predict_all(predict, variables, data, batch: int) -> np.ndarray:
-    """Predictions for every sample of ``data``, in fixed-size batches (one compile)."""
+def predict_all(predict, variables, data, batch: int, mesh=None) -> np.ndarray:
+    """Predictions for every sample of ``data``, in fixed-size batches (one compile).
+
+    mesh: ``data`` and ``variables`` replicated over it and ``predict`` made with it
+    (``make_step_fns``); batch must be a multiple of its size.
+    """
+    _check_batch(batch, mesh)
+    take = gather if mesh is None else sharded_gather(mesh)
     n = int(data["target"].shape[0])
     out = []
     for start in range(0, n, batch):
         idx = np.minimum(np.arange(start, start + batch), n - 1).astype(np.int32)
-        out.append(np.asarray(predict(variables, gather(data, jnp.asarray(idx))))[: n - start])
+        out.append(np.asarray(predict(variables, take(data, jnp.asarray(idx))))[: n - start])
     return np.concatenate(out)[:n]
 
 
@@ -163,13 +203,20 @@ def _check_samples(s, name, net_cfg):
 
 def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = TrainConfig(),
         test=None, data_checksum: str | None = None, extra_meta: dict | None = None,
-        resume: bool = True, progress: bool = True) -> dict:
+        resume: bool = True, progress: bool = True, devices: int | None = None,
+        mesh=None) -> dict:
     """Train ``kind`` ("roi" | "scene") on Samples ``train``, select on ``val``; returns the
     best model's metadata (val metrics, and test metrics when ``test`` is given).
 
     With ``resume`` a run directory that already holds epoch checkpoints continues from the
     latest (its settings and data checksum must match); without it such a directory is an error.
+    devices / mesh: data-parallel over this many devices (``distributed.make_mesh``) or over
+    ``mesh`` (see ``make_step_fns``); cfg.batch is the global batch and must be a multiple of
+    the device count. Results equal the single-device run within float rounding, and a run may
+    resume on another device count.
     """
+    mesh = distributed.resolve_mesh(devices, mesh)
+    _check_batch(cfg.batch, mesh)
     net = make_net(kind, net_cfg)
     train, val = _check_samples(train, "train", net_cfg), _check_samples(val, "val", net_cfg)
     if len(train) < cfg.batch:
@@ -178,13 +225,14 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         raise ValueError("the validation set is empty")
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
-    tx, step, predict = make_step_fns(net, float(cfg.lr))
-    d_train = _device_data(train, kind, net.use_roi)
-    d_val = _device_data(val, kind, net.use_roi)
+    tx, step, predict = make_step_fns(net, float(cfg.lr), mesh)
+    take = gather if mesh is None else sharded_gather(mesh)
+    d_train = _device_data(train, kind, net.use_roi, mesh)
+    d_val = _device_data(val, kind, net.use_roi, mesh)
     mean_target = float(np.mean(getattr(train, TARGETS[kind])))
     base_meta = dict(extra_meta or {}, kind=kind, net_config=net_cfg.to_dict(),
                      train_config=cfg.resume_key(), data_checksum=data_checksum,
-                     train_mean_target=mean_target)
+                     train_mean_target=mean_target, devices=1 if mesh is None else mesh.size)
 
     key = jax.random.PRNGKey(cfg.seed)
     variables = init_variables(net, jax.random.fold_in(key, 0))
@@ -215,6 +263,9 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         params, batch_stats = tree["model"]["params"], tree["model"]["batch_stats"]
         opt_state, best = tree["opt_state"], tree["best"]
         st = {k: meta[k] for k in st}
+    if mesh is not None:  # committed to the mesh up front: the sharded step requires it
+        params, batch_stats, opt_state = distributed.replicate((params, batch_stats, opt_state),
+                                                               mesh)
 
     def save_best(meta_extra=None):
         save_checkpoint(os.path.join(out_dir, "best"), best, dict(
@@ -235,10 +286,10 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         for s in tqdm(range(steps), leave=False, desc=f"epoch {epoch + 1}", disable=not progress):
             params, batch_stats, opt_state, loss = step(
                 params, batch_stats, opt_state,
-                gather(d_train, jnp.asarray(perm[s * cfg.batch:(s + 1) * cfg.batch])))
+                take(d_train, jnp.asarray(perm[s * cfg.batch:(s + 1) * cfg.batch])))
             losses.append(loss)
         variables = {"params": params, "batch_stats": batch_stats}
-        pred = predict_all(predict, variables, d_val, cfg.batch)
+        pred = predict_all(predict, variables, d_val, cfg.batch, mesh)
         val_m = regression_metrics(pred, getattr(val, TARGETS[kind]), mean_target)
         st["epoch"] = epoch + 1
         st["history"].append({"epoch": epoch + 1, "val": val_m,
@@ -270,8 +321,9 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
     extra = {"epochs_run": st["epoch"], "stopped_early": st["stopped_early"]}
     if test is not None:
         test = _check_samples(test, "test", net_cfg)
-        d_test = _device_data(test, kind, net.use_roi)
-        pred = predict_all(predict, best, d_test, cfg.batch)
+        d_test = _device_data(test, kind, net.use_roi, mesh)
+        best_dev = best if mesh is None else distributed.replicate(best, mesh)
+        pred = predict_all(predict, best_dev, d_test, cfg.batch, mesh)
         extra["test"] = regression_metrics(pred, getattr(test, TARGETS[kind]), mean_target)
     save_best(extra)
     return read_meta(os.path.join(out_dir, "best"))
@@ -280,7 +332,8 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
 def train_from_dir(data_dir, out_dir, kind: str, cfg: TrainConfig = TrainConfig(),
                    net_overrides: dict | None = None, **kw) -> dict:
     """Load the train/val/test splits of a dataset directory and ``fit``; the net's grid shape
-    and voxel come from the dataset manifest, other NetConfig fields from ``net_overrides``."""
+    and voxel come from the dataset manifest, other NetConfig fields from ``net_overrides``;
+    ``kw`` goes to ``fit`` (e.g. ``devices=4`` or ``mesh=``, ``resume``, ``progress``)."""
     if kind not in TARGETS:
         raise ValueError(f"kind must be one of {sorted(TARGETS)}, got {kind!r}")
     manifest = samples_lib.load_manifest(data_dir)

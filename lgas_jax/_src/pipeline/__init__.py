@@ -2,7 +2,7 @@
 
 config: SensingConfig; methods: the method registry; scorers: viewpoint scores for GMM-MPC;
 removal: VB / RB / NB object choice; episode: the jitted episode and ``run_episode``;
-robot_time: modelled robot time; evaluate: Table I and the region-density figure.
+robot_time: modelled robot time; evaluate (+ report): Table I and the region-density figure.
 """
 
 from lgas_jax._src.pipeline.config import SensingConfig
@@ -16,3 +16,5 @@ from lgas_jax._src.pipeline.scorers import Scorer, ig_gain, oracle_coverage
 __all__ = ["EpisodeRecord", "EpisodeResult", "METHODS", "Method", "PAPER_TABLE", "POLICIES",
            "ROBOT", "RobotTimeModel", "Scorer", "SensingConfig", "get_method", "ig_gain",
            "oracle_coverage", "robot_seconds", "run_episode", "sensing_episode"]
+# evaluate (Table I) lives in lgas_jax._src.pipeline.evaluate; it is not imported here so that
+# ``python -m lgas_jax._src.pipeline.evaluate`` runs it cleanly as a script.

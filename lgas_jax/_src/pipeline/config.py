@@ -36,14 +36,21 @@ class SensingConfig:
     c_max: ROI coverage that ends the episode with success (paper: 0.8);
     max_views: most planned viewpoints (paper: 8; the overview v0 is not counted, the robot
     already stands there); max_removals_per_view: most objects removed in one viewpoint's
-    removal phase (None = every object slot, i.e. unlimited);
+    removal phase, i.e. the staging area's capacity: removed objects wait there until the
+    scene is restored after the phase (Alg. 2 line 17). The paper gives no number; we assume
+    a staging area that holds 3 objects, the same bound as the training data's 0-3 removals.
+    None = every object slot (unlimited: then one viewpoint plus removals of everything in
+    view nearly always reaches c_max, and no method can fail);
     min_block_score: the max-heap's minimum threshold, in metres (eq. 4 sums segment lengths
     over an object's voxel points; on 2 cm voxels a score below ~1 m freed < 0.2% of the ROI
     in a calibration on random scenes; the sum scales with 1/voxel^2 if the grid changes);
     min_visible_points: voxelized points an object needs in
     the current frame to count as visible (ignores one-pixel slivers);
-    integrate_overview: the overview image's depth enters the belief S^0 (the robot has it);
-    False gives Alg. 2's literal S^0 = empty set.
+    integrate_overview: True (default): observe(v^0) of Alg. 2 line 3 also updates the belief,
+    so S^0 holds the overview's depth -- as in the training data (datagen: every situation
+    starts from the belief after v0), so the nets see what they were trained on. False: S^0 =
+    empty set and c = 0 (line 1 read literally; I^0 only goes to the user; at least one
+    viewpoint is planned).
     grid, cam, views: voxel grid, the robot's camera, viewpoint limits;
     mpc: GMM-MPC budget of the ScoreNet methods; cheap_mpc, ig_cam, oracle_cam: budget and
     scoring cameras of IG and Oracle (see CHEAP_MPC); ig_step: IG ray-march step, in voxels.
@@ -51,7 +58,7 @@ class SensingConfig:
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
     max_views: int = struct.field(pytree_node=False, default=8)
-    max_removals_per_view: int | None = struct.field(pytree_node=False, default=None)
+    max_removals_per_view: int | None = struct.field(pytree_node=False, default=3)
     min_block_score: float = struct.field(pytree_node=False, default=1.0)
     min_visible_points: int = struct.field(pytree_node=False, default=3)
     integrate_overview: bool = struct.field(pytree_node=False, default=True)

@@ -8,9 +8,11 @@ robot time, and the images the user sees, re-rendered from the record.
 
 Choices Alg. 2 leaves open (documented once):
 
-* The overview v0 is observed and, with ``SensingConfig.integrate_overview`` (default), its depth
-  enters S^0; the loop then runs while c < c_max, so an ROI that v0 already covers is a success
-  with 0 viewpoints. v0 is not counted as a viewpoint (the robot starts there).
+* The overview v0 gives the user I^0 and, with ``SensingConfig.integrate_overview`` (default,
+  as in the nets' training data), its depth enters S^0; the loop runs while c < c_max, so an
+  ROI that v0 already covers is a success with 0 viewpoints. Without it S^0 is empty and c = 0
+  (Alg. 2 line 1 read literally) and at least one viewpoint is planned. v0 is never counted as
+  a viewpoint (the robot starts there).
 * Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
   ``views.feasible`` on the current belief; when no feasible sample is found the camera goes back
   to v0 (always reachable). Every iteration counts as one unique viewpoint.
@@ -95,6 +97,24 @@ def _log(rec: EpisodeRecord, view_idx, removed, cov, active) -> EpisodeRecord:
                        step_active=rec.step_active.at[i].set(active), n_steps=i + 1)
 
 
+def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Scorer,
+                   cfg: SensingConfig):
+    """One GMM-MPC decision (Alg. 2 line 7 = Alg. 1) for ONE scene and belief.
+
+    The scorer's expensive part runs once (the nets' trunk), then every candidate is scored in
+    batches; the search box is ``views.search_bounds`` and ``views.feasible`` on ``state``
+    filters it. Returns (view (6,), score ()): the best feasible view, or v0 with score -inf
+    when no sampled view is feasible.
+    """
+    mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
+    lower, upper = search_bounds(scene, cfg.views)
+    score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
+    feas = functools.partial(feasible, scene=scene, state=state, cfg=cfg.views)
+    best, _, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
+    ok = jnp.isfinite(scores[0])
+    return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), scores[0]
+
+
 def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
                     scorer: Scorer, cfg: SensingConfig) -> EpisodeRecord:
     """Alg. 2 (language-guided active sensing) for ONE scene, pure and jittable.
@@ -107,12 +127,10 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
     k_slots, v_max = scene.num_slots, cfg.max_views
     r_max = cfg.removals_per_view(k_slots)
     cam = cfg.cam
-    mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
     roi_box = jnp.asarray(roi_box, jnp.float32)
     v0 = initial_viewpoint(scene, cfg.views)
-    lower, upper = search_bounds(scene, cfg.views)
     state = init_grid(scene, cfg.grid)
-    if cfg.integrate_overview:  # Alg. 2 line 3
+    if cfg.integrate_overview:  # Alg. 2 line 3: observe(v^0)
         state = integrate(state, render_lib.render_jit(scene, v0, cam).depth, v0, cam)
     cov0 = coverage(state, roi_mask)
 
@@ -135,14 +153,12 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         key, state, _, rec = c
         key, k_plan, k_rm = jax.random.split(key, 3)
         # Alg. 2 line 7: GMM-MPC on the current belief, the scene restored
-        score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
-        feas = functools.partial(feasible, scene=scene, state=state, cfg=cfg.views)
-        best, _, scores = gmm_mpc(k_plan, score_fn, lower, upper, mpc, feas)
-        view = jnp.where(jnp.isfinite(scores[0]), best, v0)
+        view, score = plan_viewpoint(k_plan, scene, state, roi_mask, variables, scorer=scorer,
+                                     cfg=cfg)
         state, cov, info = look(state, scene.active, view)  # line 8
         vi = rec.n_views
         rec = _log(rec, vi, -1, cov, scene.active).replace(
-            views=rec.views.at[vi].set(view), plan_score=rec.plan_score.at[vi].set(scores[0]))
+            views=rec.views.at[vi].set(view), plan_score=rec.plan_score.at[vi].set(score))
         slot, found = choose(jax.random.fold_in(k_rm, 0), info, scene.active)  # line 9
 
         def rm_cond(d):
@@ -181,19 +197,30 @@ _JITS = {False: jax.jit(sensing_episode, static_argnames=("scorer", "cfg")),
 _COMPILED: dict = {}
 
 
-def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args):
+# vmap axes of episode_args: keys, scenes, ROI boxes, ROI masks batched; weights, policy shared
+EPISODE_AXES = (0, 0, 0, 0, None, None)
+
+
+def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, mesh=None):
     """(executable, compile seconds) of the (batched) core for these argument shapes.
 
     Compiled ahead of time and cached, so timed calls never include compilation; the compile
-    seconds are 0.0 on a cache hit.
+    seconds are 0.0 on a cache hit. mesh: a device mesh (distributed.make_mesh) splits a
+    batched call's scenes over its devices (args placed with distributed.place).
     """
     leaves, tree = jax.tree_util.tree_flatten(args)
-    sig = (batched, scorer, cfg, tree,
+    sig = (batched, scorer, cfg, tree, mesh,
            tuple((x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves))
     if sig in _COMPILED:
         return _COMPILED[sig], 0.0
     t0 = time.perf_counter()
-    exe = _JITS[batched].lower(*args, scorer=scorer, cfg=cfg).compile()
+    if mesh is None:
+        exe = _JITS[batched].lower(*args, scorer=scorer, cfg=cfg).compile()
+    else:
+        from lgas_jax._src import distributed
+
+        exe = distributed.sharded_vmap(sensing_episode, mesh, EPISODE_AXES, scorer=scorer,
+                                       cfg=cfg).lower(*args).compile()
     _COMPILED[sig] = exe
     return exe, time.perf_counter() - t0
 
@@ -250,8 +277,8 @@ class EpisodeResult:
 
     @property
     def total_seconds(self) -> float:
-        """Planning (wall) + modelled robot time."""
-        return self.planning_seconds + self.robot_seconds
+        """Prompt parsing + planning (wall) + modelled robot time."""
+        return self.parse_seconds + self.planning_seconds + self.robot_seconds
 
 
 def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
@@ -321,6 +348,11 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     Raises ValueError (unknown method: lists the registry; bad config), PromptError (prompt).
     """
     m = methods_lib.get_method(method)
+    k = jnp.asarray(key)
+    if not ((jnp.issubdtype(k.dtype, jax.dtypes.prng_key) and k.shape == ())
+            or (k.dtype == jnp.uint32 and k.shape == (2,))):
+        raise ValueError(f"key must be one jax.random key (PRNGKey or key), got dtype {k.dtype} "
+                         f"shape {k.shape}")
     cfg = SensingConfig() if cfg is None else cfg
     if not isinstance(cfg, SensingConfig):
         raise TypeError(f"cfg must be a SensingConfig, got {type(cfg).__name__}")

@@ -24,11 +24,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from lgas_jax._src import distributed
 from lgas_jax._src.language import PromptError, make_prompt, roi_for
 from lgas_jax._src.pipeline import methods as methods_lib
 from lgas_jax._src.pipeline import report
 from lgas_jax._src.pipeline.config import CHEAP_MPC, SensingConfig
-from lgas_jax._src.pipeline.episode import (compiled_episode, episode_args, ground_prompt,
+from lgas_jax._src.pipeline.episode import (EPISODE_AXES, compiled_episode, episode_args, ground_prompt,
                                             result_from_record)
 from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.scene import SceneConfig, sample_scenes
@@ -100,13 +101,15 @@ def _take(tree, idx):
 
 
 def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size, timing,
-                robot, bar):
+                robot, bar, mesh=None):
     scorer, variables = methods_lib.resolve_scorer(method, nets, cfg.grid, allow_untrained)
     boxes = jnp.stack([t.roi.box for t in tasks])
     masks = jnp.stack([jnp.asarray(t.roi.mask) for t in tasks])
     n, out, compile_s = len(tasks), [], 0.0
     v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
     step = batch_size if timing == "batched" else 1
+    if mesh is not None:
+        step *= mesh.size  # batch_size scenes per device
     for a in range(0, n, step):
         real = min(step, n - a)
         if timing == "batched":  # pad the last chunk with its last scene: one compile
@@ -116,10 +119,12 @@ def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_s
         else:
             args = episode_args(keys[a], _take(scenes, a), boxes[a], masks[a], variables,
                                 method.policy)
-        exe, cs = compiled_episode(timing == "batched", scorer, cfg, args)
+        if mesh is not None:
+            args = distributed.place(args, mesh, EPISODE_AXES)
+        exe, cs = compiled_episode(timing == "batched", scorer, cfg, args, mesh)
         compile_s += cs
         t0 = time.perf_counter()
-        rec = jax.device_get(jax.block_until_ready(exe(*args)))
+        rec = distributed.to_host(jax.block_until_ready(exe(*args)))
         per = (time.perf_counter() - t0) / real
         for j in range(real):
             i = a + j
@@ -137,14 +142,20 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
              scene_cfg: SceneConfig | None = None, nets: dict | None = None,
              allow_untrained: bool = False, batch_size: int = 10, timing: str = "batched",
              robot: RobotTimeModel = ROBOT, progress: bool = True,
-             backend: str = "auto") -> EvalResult:
+             backend: str = "auto", devices: int | None = None, mesh=None) -> EvalResult:
     """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
 
     key: PRNG key (same key, same table up to timings); methods: registry names (default all);
     cfg: SensingConfig; nets / allow_untrained: as in ``run_episode`` (default: the shipped
     weights via ``load_scorenet``); batch_size: scenes per vmapped call; timing: "batched" or
-    "episode" (see the module doc); progress: tqdm bars.
+    "episode" (see the module doc); progress: tqdm bars; devices / mesh: split each batched
+    call's scenes over a device mesh (batch_size scenes per device; "batched" timing only).
+    The table equals the 1-device table with the same batch_size, timings aside.
     """
+    mesh = distributed.resolve_mesh(devices, mesh)
+    if mesh is not None and timing == "episode":
+        raise ValueError("timing='episode' runs one scene at a time; use timing='batched' "
+                         "with devices/mesh")
     names = list(methods_lib.METHODS) if methods is None else list(methods)
     chosen = [methods_lib.get_method(m) for m in names]
     if len({m.name for m in chosen}) != len(chosen):
@@ -171,7 +182,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
         if bar is not None:
             bar.set_postfix(method=m.name)
         rows, compile_s[m.name] = _run_method(m, scenes, tasks, keys, cfg, nets,
-                                              allow_untrained, batch_size, timing, robot, bar)
+                                              allow_untrained, batch_size, timing, robot, bar,
+                                              mesh)
         episodes += rows
     if bar is not None:
         bar.close()
@@ -222,6 +234,16 @@ def add_evaluate_args(p) -> None:
                         "smaller budgets (CPU checks)")
     p.add_argument("--width", type=int, default=None, help="camera width (overrides preset)")
     p.add_argument("--height", type=int, default=None, help="camera height (overrides preset)")
+    p.add_argument("--c-max", type=float, default=None,
+                   help="coverage that counts as success (default: the paper's 0.8)")
+    p.add_argument("--empty-s0", action="store_true",
+                   help="Alg. 2 line 1 read literally: S^0 = empty, the overview image is not "
+                        "integrated into the belief (default: it is, as in the training data)")
+    p.add_argument("--staging", type=int, default=None,
+                   help="objects the staging area holds, i.e. most removals per viewpoint "
+                        "(default: 3; 0 = unlimited)")
+    p.add_argument("--devices", type=int, default=None,
+                   help="split each batch of scenes over N devices (batch-size per device)")
     p.add_argument("--allow-untrained", action="store_true",
                    help="run learned methods with random nets when no weights are shipped")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -239,6 +261,14 @@ def config_from_args(args) -> SensingConfig:
                                                         num_elites=12))
     else:
         cfg = SensingConfig()
+    if args.c_max is not None:
+        cfg = cfg.replace(c_max=args.c_max)
+    if args.empty_s0:
+        cfg = cfg.replace(integrate_overview=False)
+    if args.staging is not None:
+        if args.staging < 0:
+            raise ValueError(f"--staging must be >= 0, got {args.staging}")
+        cfg = cfg.replace(max_removals_per_view=args.staging or None)
     if args.width is not None or args.height is not None:
         cfg = cfg.replace(cam=CameraConfig(width=args.width or cfg.cam.width,
                                            height=args.height or cfg.cam.height))
@@ -264,8 +294,8 @@ def cmd_evaluate(args, command: str | None = None) -> int:
     res = evaluate(jax.random.PRNGKey(args.seed), args.n_scenes,
                    _methods_from_args(args.methods), cfg=cfg, batch_size=args.batch_size,
                    timing=args.timing, allow_untrained=args.allow_untrained,
-                   progress=not args.no_progress)
-    res.settings.update(seed=args.seed, preset=args.preset)
+                   progress=not args.no_progress, devices=args.devices)
+    res.settings.update(seed=args.seed, preset=args.preset, devices=args.devices)
     paths = report.write_results(res, args.out, command=command)
     print(report.markdown_table(res))
     print("wrote " + ", ".join(paths))

@@ -1,0 +1,352 @@
+"""``lgas bench``: run the benchmark scripts of bench/ and print one table.
+
+Each script measures ours against the reference a user would otherwise pick, in the same run,
+compile apart (DESIGN §6), and writes its own JSON; this module only runs them (each in its own
+process, so one compile cache or crash never touches the next) and reads the JSON back into
+rows: what was measured, ours, the reference, their ratio, and the first call (compile) time.
+``--from DIR`` prints the table of JSON files already there (e.g. the committed bench/results).
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import subprocess
+import sys
+import time
+
+# name: (script, quick arguments for a 2-core CPU, what it measures). --full drops the quick
+# arguments (the scripts' own defaults, sized for a GPU or a patient CPU).
+SCRIPTS = {
+    "render": ("render.py", ["--sizes", "320x180", "--batch", "8", "--repeats", "5"],
+               "ray casting vs MuJoCo mj_multiRay"),
+    "observe": ("observe.py", ["--batch", "8", "--repeats", "5"],
+                "voxel integration vs NumPy"),
+    "generate": ("generate.py", ["--samples", "20", "--batch-scenes", "2", "--repeats", "4"],
+                 "training samples per second"),
+    "train": ("train.py", ["--batches", "16", "--steps", "2", "--repeats", "2"],
+              "ROI-ScoreNet training samples per second"),
+    "gmm": ("gmm.py", ["--repeats", "50", "--scenes", "16"],
+            "GMM refit vs scikit-learn; GMM-MPC latency"),
+    "blocking": ("blocking.py", ["--repeats", "20"], "blocking scores (eq. 4) vs NumPy"),
+    "parse": ("parse.py", ["--prompts", "200", "--scenes", "4", "--repeats", "3"],
+              "prompts parsed per second"),
+    "plan": ("plan.py", ["--batch", "4", "--ref-candidates", "8", "--repeats", "3"],
+             "one planning decision vs one-candidate-per-call scoring; batched decisions"),
+    "scale": ("scale.py", ["--devices", "1", "--small", "--preset", "smoke", "--repeats", "2"],
+              "throughput against device count (multi-GPU hosts; a functional check here)"),
+}
+
+
+def add_bench_args(p) -> None:
+    p.add_argument("--out", default="out/bench",
+                   help="folder for NAME.json, NAME.log and table.md (default: out/bench; "
+                        "bench/results holds the committed numbers)")
+    p.add_argument("--only", default=None, metavar="NAMES",
+                   help=f"comma-separated subset of: {', '.join(SCRIPTS)} (default: all that "
+                        "exist but scale, which is for multi-GPU hosts)")
+    p.add_argument("--full", action="store_true",
+                   help="the scripts' own (larger) default sizes instead of quick CPU sizes")
+    p.add_argument("--from", dest="from_dir", default=None, metavar="DIR",
+                   help="run nothing: print the table of the JSON files in DIR")
+    p.add_argument("--bench-dir", default=None, metavar="DIR",
+                   help="where the bench scripts are (default: bench/ of the source checkout)")
+    p.add_argument("--timeout", type=int, default=1200,
+                   help="seconds one script may run before it is stopped (1200)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _bench_dir(args) -> str:
+    from lgas_jax._src.cli import UsageError
+
+    d = args.bench_dir or os.path.join(
+        os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "bench")
+    if not os.path.isfile(os.path.join(d, "common.py")):
+        raise UsageError(f"lgas bench: no benchmark scripts in {d}; run from a source checkout "
+                         "(pip install -e .) or pass --bench-dir")
+    return d
+
+
+def _selected(args, bench_dir=None) -> list:
+    from lgas_jax._src.cli import UsageError
+
+    names = [n for n in SCRIPTS if n != "scale"] if args.only is None else [
+        s.strip() for s in args.only.split(",") if s.strip()]
+    bad = [n for n in names if n not in SCRIPTS]
+    if bad or not names:
+        raise UsageError(f"lgas bench: unknown benchmark(s) {bad or names}; choose from "
+                         f"{', '.join(SCRIPTS)}")
+    if bench_dir is not None:
+        missing = [n for n in names if not os.path.isfile(os.path.join(bench_dir,
+                                                                       SCRIPTS[n][0]))]
+        if args.only is not None and missing:
+            raise UsageError(f"lgas bench: {', '.join(missing)} not in {bench_dir} (yet)")
+        names = [n for n in names if n not in missing]
+    return names
+
+
+def run_scripts(names, bench_dir, out, full=False, timeout=1200, progress=True) -> dict:
+    """Run each script in its own process -> {name: (returncode, seconds)}; logs beside."""
+    from tqdm.auto import tqdm
+
+    os.makedirs(out, exist_ok=True)
+    root = os.path.dirname(os.path.abspath(bench_dir))
+    status = {}
+    bar = tqdm(names, unit="script", desc="bench", disable=not progress, file=sys.stderr)
+    for name in bar:
+        bar.set_postfix_str(name)
+        script, quick, _ = SCRIPTS[name]
+        cmd = [sys.executable, os.path.join(bench_dir, script)] + ([] if full else quick) + [
+            "--out", os.path.join(out, f"{name}.json")]
+        t0 = time.perf_counter()
+        with open(os.path.join(out, f"{name}.log"), "w") as log:
+            log.write("$ " + " ".join(cmd) + "\n")
+            log.flush()
+            try:
+                rc = subprocess.run(cmd, cwd=root, stdout=log, stderr=subprocess.STDOUT,
+                                    timeout=timeout).returncode
+            except subprocess.TimeoutExpired:
+                rc = "timeout"
+        status[name] = (rc, time.perf_counter() - t0)
+        tqdm.write(f"  {name:9s} {'ok' if rc == 0 else f'FAILED ({rc})':12s} "
+                   f"{status[name][1]:6.0f} s", file=sys.stderr)
+    return status
+
+
+# ----------------------------------------------------------------------------- the table
+
+def _g(d, *path):
+    for k in path:
+        if isinstance(d, dict) and k in d:
+            d = d[k]
+        elif isinstance(d, list) and isinstance(k, int) and -len(d) <= k < len(d):
+            d = d[k]
+        else:
+            return None
+    return d
+
+
+def _num(x, unit=""):
+    if x is None:
+        return "--"
+    a = abs(x)
+    s = (f"{x:.3g}" if 1e-2 <= a < 1e3 or a == 0 else f"{x:.2e}")
+    return f"{s} {unit}".strip()
+
+
+def _ms(d):
+    return None if d is None else 1e3 * d
+
+
+def _row(what, ours, ref=None, ratio=None, first=None, unit="", ref_name=""):
+    return dict(what=what, ours=_num(ours, unit), ref=(f"{_num(ref, unit)} ({ref_name})" if ref
+                                                      is not None else "--"),
+                ratio=f"{ratio:.2f}x" if ratio is not None else "--",
+                first=f"{first:.2f}" if first is not None else "--")
+
+
+def _rows_render(d):
+    for r in d.get("rows", []):
+        im = r.get("image", "?")
+        yield _row(f"render {im}, one view", r.get("ours_rays_per_s"), r.get("mj_rays_per_s"),
+                   r.get("speedup_vs_mj"), _g(r, "ours", "first_call_s"), "rays/s",
+                   "mj_multiRay")
+        b = _g(r, "ours_batched", "batch")
+        yield _row(f"render {im}, {b} views vmapped", r.get("ours_batched_rays_per_s"),
+                   r.get("mj_rays_per_s"), r.get("batched_speedup_vs_mj"),
+                   _g(r, "ours_batched", "first_call_s"), "rays/s", "mj_multiRay")
+        if "mjx_ray_rays_per_s" in r:
+            yield _row(f"render {im} vs vmap(mjx.ray)", r.get("ours_rays_per_s"),
+                       r.get("mjx_ray_rays_per_s"), r.get("speedup_vs_mjx_ray"), None, "rays/s",
+                       "mjx.ray")
+
+
+def _rows_observe(d):
+    yield _row(f"integrate one {d.get('image', '')} depth", d.get("ours_voxels_per_s"),
+               d.get("numpy_voxels_per_s"), d.get("speedup_vs_numpy"),
+               _g(d, "ours", "first_call_s"), "voxels/s", "NumPy")
+    yield _row(f"integrate, {_g(d, 'ours_batched', 'batch')} scenes vmapped",
+               d.get("ours_batched_voxels_per_s"), first=_g(d, "ours_batched", "first_call_s"),
+               unit="voxels/s")
+    yield _row("observe = render + integrate", _ms(_g(d, "observe_render_plus", "median_s")),
+               first=_g(d, "observe_render_plus", "first_call_s"), unit="ms")
+
+
+def _rows_generate(d):
+    yield _row(f"make_samples ({d.get('samples')} samples, {d.get('batch_scenes')} scenes at "
+               "once)", d.get("samples_per_s"), first=_g(d, "timing", "first_call_s"),
+               unit="samples/s")
+
+
+def _rows_train(d):
+    for r in d.get("results", []):
+        yield _row(f"train {d.get('kind')} net, batch {r.get('batch')}", r.get("samples_per_s"),
+                   first=r.get("compile_plus_first_step_s"), unit="samples/s")
+
+
+def _rows_gmm(d):
+    ours, sk = _g(d, "refit", "ours_jit"), _g(d, "refit", "sklearn_fit_max_iter1")
+    if ours and sk:
+        yield _row("GMM refit (one EM step, 7 comp.)", _ms(ours["median_s"]), _ms(sk["median_s"]),
+                   sk["median_s"] / ours["median_s"], ours.get("first_call_s"), "ms",
+                   "sklearn fit")
+    for name in ("gmm", "cem", "random"):
+        r = _g(d, "planner", name)
+        if r:
+            yield _row(f"{name} search, {_g(d, 'planner', 'budget_scores')} scores (synthetic)",
+                       _ms(r["median_s"]), first=r.get("first_call_s"), unit="ms")
+    r = _g(d, "planner", "gmm_vmapped")
+    if r:
+        yield _row(f"gmm_mpc vmapped over {r.get('scenes')} problems", r.get("decisions_per_s"),
+                   first=r.get("first_call_s"), unit="decisions/s")
+
+
+def _rows_blocking(d):
+    res, pts = d.get("results", {}), _g(d, "sizes", "points")
+    jit, npv = res.get("jit"), res.get("numpy_vectorized_f64")
+    if jit and npv:
+        yield _row(f"blocking scores, {pts} points", _ms(jit["median_s"]), _ms(npv["median_s"]),
+                   npv["median_s"] / jit["median_s"], jit.get("first_call_s"), "ms", "NumPy")
+    op = res.get("object_points")
+    if op:
+        yield _row("object_points (voxelize one RGB-D frame)", _ms(op["median_s"]),
+                   first=op.get("first_call_s"), unit="ms")
+
+
+def _rows_parse(d):
+    for backend in ("spacy", "rules"):
+        r = _g(d, "results", backend)
+        if r:
+            yield _row(f"parse prompts, {backend}, one per call", r.get("single_per_s"),
+                       unit="prompts/s")
+            yield _row(f"parse prompts, {backend}, batched", r.get("batch_per_s"),
+                       unit="prompts/s")
+
+
+def _rows_plan(d):
+    dec, pre = d.get("decision"), d.get("predecessor")
+    cands = _g(d, "mpc", "candidates")
+    if dec:
+        ref = _g(pre, "decision_s_extrapolated")
+        yield _row(f"GMM-MPC decision, {cands} candidates (trunk once + heads)",
+                   dec["median_s"], ref, d.get("speedup_vs_predecessor"),
+                   dec.get("first_call_s"), "s", "one candidate per call")
+    for part in ("trunk", "heads"):
+        r = d.get(part)
+        if r:
+            yield _row(f"  its {part}" + (f" ({r['views']} views)" if "views" in r else ""),
+                       _ms(r["median_s"]), first=r.get("first_call_s"), unit="ms")
+    b = d.get("batched")
+    if b:
+        yield _row(f"decisions vmapped over {b.get('scenes')} scenes", b.get("decisions_per_s"),
+                   first=b.get("first_call_s"), unit="decisions/s")
+    for name in ("ig", "oracle"):
+        r = d.get(name)
+        if r:
+            yield _row(f"{name} decision, {r.get('candidates')} candidates", _ms(r["median_s"]),
+                       first=r.get("first_call_s"), unit="ms")
+
+
+def _rows_scale(d):
+    for part, rate in (("generate", "samples_per_s"), ("train", "samples_per_s"),
+                       ("evaluate", "episodes_per_s")):
+        for r in d.get(part, []):
+            eff = r.get("efficiency")
+            yield _row(f"{part} on {r.get('devices')} device(s)"
+                       + (f", efficiency {eff:.2f}" if eff is not None else ""), r.get(rate),
+                       first=_g(r, "timing", "first_call_s") or r.get(
+                           "compile_plus_first_step_s"), unit=rate.split("_")[0] + "/s")
+
+
+def _rows_generic(d, prefix=""):
+    """Any other JSON (plan.py, new scripts): every '*_per_s' and 'median_s' number in it."""
+    if isinstance(d, dict):
+        for k, v in d.items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and (
+                    k.endswith("_per_s") or k == "median_s"):
+                yield _row(f"{prefix}{k}", v, unit="s" if k == "median_s" else "/s")
+            elif isinstance(v, (dict, list)) and k != "device":
+                yield from _rows_generic(v, f"{prefix}{k}.")
+    elif isinstance(d, list):
+        for i, v in enumerate(d[:8]):
+            yield from _rows_generic(v, f"{prefix}{i}.")
+
+
+_SUMMARIZERS = {"render": _rows_render, "observe": _rows_observe, "generate": _rows_generate,
+                "train": _rows_train, "gmm": _rows_gmm, "blocking": _rows_blocking,
+                "parse": _rows_parse, "plan": _rows_plan, "scale": _rows_scale}
+
+
+def _device(d) -> str:
+    dev = d.get("device")
+    if isinstance(dev, dict):
+        return f"{dev.get('device', dev.get('platform'))}, jax {dev.get('jax')}"
+    return f"{dev}, jax {d.get('jax')}" if dev else "?"
+
+
+def table(files: dict) -> str:
+    """Markdown table from {name: json path}."""
+    lines = ["| benchmark | measurement | ours | reference (same run) | speed-up vs ref | "
+             "first call, s | device |", "|---|---|---:|---:|---:|---:|---|"]
+    for name, path in files.items():
+        try:
+            with open(path) as f:
+                d = json.load(f)
+        except (OSError, json.JSONDecodeError) as e:
+            lines.append(f"| {name} | unreadable: {type(e).__name__} | | | | | |")
+            continue
+        try:
+            rows = list(_SUMMARIZERS.get(_base(name), _rows_generic)(d)) or list(
+                _rows_generic(d))
+        except (TypeError, KeyError, ZeroDivisionError, AttributeError):
+            rows = list(_rows_generic(d))  # a changed format still shows its numbers
+        for r in rows:
+            lines.append(f"| {name} | {r['what']} | {r['ours']} | {r['ref']} | {r['ratio']} | "
+                         f"{r['first']} | {_device(d)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _json_files(d: str) -> dict:
+    """{stem: path} of the JSON files in a folder, in SCRIPTS order (render_cpu, render_gpu,
+    observe_cpu, ...)."""
+    order = {n: i for i, n in enumerate(SCRIPTS)}
+    stems = [os.path.splitext(os.path.basename(p))[0]
+             for p in glob.glob(os.path.join(d, "*.json"))]
+    return {s: os.path.join(d, s + ".json")
+            for s in sorted(stems, key=lambda s: (order.get(_base(s), len(order)), s))}
+
+
+def _base(stem: str) -> str:
+    """'render_gpu' -> 'render': the committed results carry the platform in the name."""
+    for suffix in ("_cpu", "_gpu"):
+        if stem.endswith(suffix):
+            return stem[: -len(suffix)]
+    return stem
+
+
+def cmd_bench(args) -> int:
+    from lgas_jax._src.cli import UsageError
+    from lgas_jax._src.fileio import atomic_write_bytes
+
+    if args.from_dir is not None:
+        files = _json_files(args.from_dir)
+        if not files:
+            raise UsageError(f"lgas bench: no benchmark JSON files in {args.from_dir}")
+        print(table(files))
+        return 0
+    bench_dir = _bench_dir(args)
+    names = _selected(args, bench_dir)
+    status = run_scripts(names, bench_dir, args.out, args.full, args.timeout,
+                         not args.no_progress)
+    done = {n: os.path.join(args.out, f"{n}.json") for n, (rc, _) in status.items() if rc == 0}
+    text = table(done)
+    failed = [n for n, (rc, _) in status.items() if rc != 0]
+    if failed:
+        text += (f"\nFailed: {', '.join(failed)} (see "
+                 f"{', '.join(os.path.join(args.out, n + '.log') for n in failed)})\n")
+    atomic_write_bytes(os.path.join(args.out, "table.md"), text.encode())
+    print(text)
+    print(f"wrote {os.path.join(args.out, 'table.md')}")
+    return 1 if failed else 0
+

@@ -1,0 +1,60 @@
+"""``lgas train``: the same training as ``train/train_scorenet.py`` (train_cli), with the CLI's
+one-line errors, ``--help`` and shared flags. Both call ``training.train_from_dir``."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+
+
+def add_train_args(p) -> None:
+    from lgas_jax._src.training import TrainConfig
+
+    d = TrainConfig()
+    p.add_argument("--data", required=True, metavar="DIR",
+                   help="dataset folder made by 'lgas generate' (with manifest.json)")
+    p.add_argument("--kind", choices=("roi", "scene"), default="roi",
+                   help="roi: ROI-ScoreNet, target ROI coverage (the paper's); scene: the "
+                        "whole-scene ScoreNet baseline, target interior coverage (default: roi)")
+    p.add_argument("--out", default="runs/train",
+                   help="run folder: epoch checkpoints and best.msgpack/best.json "
+                        "(default: runs/train)")
+    p.add_argument("--seed", type=int, default=d.seed,
+                   help=f"random seed of the initialisation and shuffling ({d.seed})")
+    p.add_argument("--epochs", type=int, default=d.epochs, help=f"most epochs ({d.epochs})")
+    p.add_argument("--batch", type=int, default=d.batch, help=f"batch size ({d.batch})")
+    p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate ({d.lr:g})")
+    p.add_argument("--patience", type=int, default=d.patience,
+                   help=f"stop after this many epochs without a better validation RMSE "
+                        f"({d.patience})")
+    p.add_argument("--net", default=None, metavar="JSON",
+                   help='NetConfig overrides, e.g. \'{"channels": [8, 16, 32]}\' (grid shape '
+                        "and voxel always come from the dataset)")
+    p.add_argument("--no-resume", action="store_true",
+                   help="refuse to continue a run found in --out (default: resume it)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def cmd_train(args, devices=None) -> int:
+    """devices: the validated --devices (None: one device, no mesh)."""
+    from lgas_jax._src.cli import UsageError
+    from lgas_jax._src.training import TrainConfig, train_from_dir
+
+    try:
+        cfg = TrainConfig(lr=args.lr, batch=args.batch, epochs=args.epochs,
+                          patience=args.patience, seed=args.seed)
+        overrides = json.loads(args.net) if args.net else None
+    except (ValueError, json.JSONDecodeError) as e:
+        raise UsageError(f"lgas train: {' '.join(str(e).split())}") from None
+    if overrides is not None and not isinstance(overrides, dict):
+        raise UsageError("lgas train: --net must be a JSON object, e.g. '{\"channels\": [8]}'")
+    meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
+                          extra_meta={"command": shlex.join(["lgas"] + sys.argv[1:])},
+                          resume=not args.no_resume, progress=not args.no_progress,
+                          devices=devices)
+    summary = {k: meta.get(k) for k in ("kind", "epoch", "epochs_run", "stopped_early", "val",
+                                        "test", "data_checksum")}
+    print(json.dumps(summary, indent=1))
+    print(f"best model: {args.out}/best.msgpack + best.json")
+    return 0

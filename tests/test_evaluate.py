@@ -1,0 +1,141 @@
+"""The paper's evaluation (§V): batched episodes, Table I files, density figure, CLI pair.
+
+Small settings as in test_pipeline (4 cm voxels, 40x24 camera, tiny random nets).
+"""
+
+import argparse
+import csv
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+
+import lgas_jax as lg
+from lgas_jax._src.catalog import BOX
+from lgas_jax._src.pipeline import report
+from lgas_jax._src.pipeline.evaluate import (add_evaluate_args, cmd_evaluate, config_from_args,
+                                             evaluate, region_density)
+from lgas_jax._src.pipeline.methods import PAPER_TABLE
+
+from test_pipeline import CFG, TINY  # noqa: E402  (tests/ is on sys.path under pytest)
+
+
+@pytest.fixture(scope="module")
+def nets():
+    from lgas_jax._src.nets import init_variables, make_net
+
+    net = make_net("roi", TINY)
+    return {"roi": (net, init_variables(net, jax.random.PRNGKey(0)))}
+
+
+@pytest.fixture(scope="module")
+def result(nets):
+    # 3 scenes in chunks of 2: the last chunk is padded (one compile per method)
+    return evaluate(jax.random.PRNGKey(11), 3, ["ours", "Random"], cfg=CFG, nets=nets,
+                    batch_size=2, progress=False)
+
+
+def test_rows_and_episodes(result):
+    assert [r["method"] for r in result.rows] == ["ours", "Random"]
+    assert len(result.episodes) == 6
+    for row in result.rows:
+        eps = [e for e in result.episodes if e["method"] == row["method"]]
+        assert sorted(e["scene"] for e in eps) == [0, 1, 2]
+        assert row["episodes"] == 3
+        assert row["sr_percent"] == pytest.approx(100 * np.mean([e["success"] for e in eps]))
+        assert row["objects_moved_mean"] == pytest.approx(np.mean([e["objects_moved"]
+                                                                   for e in eps]))
+        assert row["viewpoints_std"] == pytest.approx(np.std([e["viewpoints"] for e in eps]))
+        for e in eps:
+            assert e["total_s"] == pytest.approx(e["planning_s"] + e["robot_s"])
+            assert e["planning_s"] > 0 and e["viewpoints"] <= CFG.max_views
+            assert e["success"] == (e["final_coverage"] >= CFG.c_max)
+    assert result.rows[0]["paper_sr_percent"] == PAPER_TABLE["ours"][0]
+    assert result.rows[1]["paper_sr_percent"] is None
+    # every method saw the same scenes and prompts
+    by = {m: [(e["scene"], e["prompt"], e["density"]) for e in result.episodes
+              if e["method"] == m] for m in ("ours", "Random")}
+    assert by["ours"] == by["Random"]
+    assert result.settings["prompt_mismatch"] == sum(
+        not e["prompt_ok"] for e in result.episodes if e["method"] == "ours")
+    assert set(result.compile_seconds) == {"ours", "Random"}
+
+
+def test_same_key_same_table_and_episode_timing_agrees(result, nets):
+    again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
+                     progress=False, timing="episode")
+    strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
+    first = [strip(e) for e in result.episodes if e["method"] == "Random"]
+    assert [strip(e) for e in again.episodes] == first
+    assert again.settings["timing"] == "episode"
+
+
+def test_write_results(result, tmp_path):
+    paths = report.write_results(result, tmp_path, command="lgas evaluate --n-scenes 3")
+    names = sorted(os.path.basename(p) for p in paths)
+    assert names == ["density.png", "episodes.csv", "run.json", "table.csv", "table.md"]
+    md = (tmp_path / "table.md").read_text()
+    assert md.startswith("Command: `lgas evaluate --n-scenes 3`")
+    assert "| ours |" in md and "2.69±1.72" in md and "| Random |" in md
+    rows = list(csv.DictReader(open(tmp_path / "table.csv")))
+    assert [r["method"] for r in rows] == ["ours", "Random"]
+    assert len(list(csv.DictReader(open(tmp_path / "episodes.csv")))) == 6
+    assert (tmp_path / "density.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    meta = json.loads((tmp_path / "run.json").read_text())
+    assert meta["command"].startswith("lgas evaluate") and meta["settings"]["n_scenes"] == 3
+
+
+def test_region_density_and_bins():
+    z0 = 0.4
+    sc = lg.make_scene((0.5, -0.4, z0), (1.1, 0.4, z0 + 0.3), [
+        dict(type=BOX, size=(0.02, 0.02, 0.02), pos=(0.6, 0.0, z0 + 0.02)),   # anchor
+        dict(type=BOX, size=(0.02, 0.02, 0.02), pos=(0.9, 0.1, z0 + 0.02)),   # behind it
+        dict(type=BOX, size=(0.02, 0.02, 0.02), pos=(1.0, -0.3, z0 + 0.02)),  # behind it
+        dict(type=BOX, size=(0.02, 0.02, 0.02), pos=(0.55, 0.3, z0 + 0.02)),  # in front
+    ])
+    roi = lg.roi_for(sc, 0, "behind", lg.GridConfig(voxel=0.04))
+    assert region_density(sc, roi) == pytest.approx(2 / (0.5 * 0.8 * 0.3), rel=1e-5)
+    assert region_density(sc.with_active(np.array([1, 0, 1, 1], bool)), roi) == pytest.approx(
+        1 / (0.5 * 0.8 * 0.3), rel=1e-5)
+    edges, idx = report.density_bins([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0], 4)
+    assert len(edges) == 5 and idx.tolist() == [0, 0, 1, 1, 2, 2, 3, 3]
+    edges, idx = report.density_bins([2.0, 2.0, 2.0], 4)  # one distinct value: one bin
+    assert len(edges) == 2 and idx.tolist() == [0, 0, 0]
+
+
+def test_bad_arguments(nets):
+    with pytest.raises(ValueError, match="unknown method 'S-XX'.*ours"):
+        evaluate(jax.random.PRNGKey(0), 1, ["S-XX"], cfg=CFG, nets=nets, progress=False)
+    with pytest.raises(ValueError, match="n_scenes"):
+        evaluate(jax.random.PRNGKey(0), 0, cfg=CFG, progress=False)
+    with pytest.raises(ValueError, match="timing"):
+        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, timing="fast", progress=False)
+    with pytest.raises(ValueError, match="twice"):
+        evaluate(jax.random.PRNGKey(0), 1, ["ours", "RS-VB"], cfg=CFG, progress=False)
+
+
+def _args(argv):
+    p = argparse.ArgumentParser()
+    add_evaluate_args(p)
+    return p.parse_args(argv)
+
+
+def test_cli_arguments():
+    a = _args([])
+    assert (a.n_scenes, a.methods, a.out, a.preset, a.timing) == (100, "all", "results",
+                                                                  "paper", "batched")
+    paper = config_from_args(a)
+    assert (paper.cam.width, paper.cam.height, paper.mpc.budget) == (320, 180, 3500)
+    s = config_from_args(_args(["--preset", "smoke", "--width", "64"]))
+    assert (s.cam.width, s.cam.height) == (64, 90) and s.mpc.budget < 3500
+
+
+@pytest.mark.slow
+def test_cmd_evaluate_writes_results(tmp_path):
+    out = tmp_path / "res"
+    rc = cmd_evaluate(_args(["--n-scenes", "1", "--methods", "Random", "--preset", "smoke",
+                             "--width", "40", "--height", "24", "--out", str(out),
+                             "--no-progress"]), command="lgas evaluate (test)")
+    assert rc == 0 and (out / "table.md").exists() and (out / "density.png").exists()

@@ -14,6 +14,8 @@ BATCH_SCENES=${BATCH_SCENES:-200}
 TRAIN_TIMEOUT=${TRAIN_TIMEOUT:-400}
 DATA=${DATA:-/tmp/lgas_data}
 RUNS=${RUNS:-/tmp/lgas_runs}
+KINDS=${KINDS:-roi scene}
+TRAIN_ARGS=${TRAIN_ARGS:-}
 mkdir -p "$OUT" "$RUNS"
 LOG="$OUT/run.log"
 export PYTHONUNBUFFERED=1
@@ -27,15 +29,15 @@ echo "generate_seconds $(awk "BEGIN{print $(now) - $t0}")" | tee -a "$LOG"
 cp "$DATA/manifest.json" "$OUT/manifest.json"
 # both nets share the GPU: each process takes part of its memory
 export XLA_PYTHON_CLIENT_MEM_FRACTION=0.45
-for kind in roi scene; do
+for kind in $KINDS; do
   ( t=$(now)
     timeout "$TRAIN_TIMEOUT" python train/train_scorenet.py --data "$DATA" --kind "$kind" \
-      --out "$RUNS/$kind" --seed 0 --epochs "$EPOCHS" --patience "$PATIENCE" --no-progress \
+      --out "$RUNS/$kind" --seed 0 --epochs "$EPOCHS" --patience "$PATIENCE" --no-progress $TRAIN_ARGS \
       > "$RUNS/train_$kind.log" 2>&1 || echo "exit $?" >> "$RUNS/train_$kind.log"
     echo "train_seconds $(awk "BEGIN{print $(now) - $t}")" >> "$RUNS/train_$kind.log" ) &
 done
 wait
-for kind in roi scene; do
+for kind in $KINDS; do
   echo "=== train $kind" >> "$LOG"
   cat "$RUNS/train_$kind.log" >> "$LOG"
   cp "$RUNS/$kind/best.msgpack" "$OUT/${kind}_best.msgpack" 2>>"$LOG"

@@ -28,6 +28,11 @@ def add_train_args(p) -> None:
     p.add_argument("--patience", type=int, default=d.patience,
                    help=f"stop after this many epochs without a better validation RMSE "
                         f"({d.patience})")
+    p.add_argument("--schedule", choices=("constant", "cosine"), default=d.schedule,
+                   help=f"learning-rate schedule: constant, or cosine decay to lr/100 over "
+                        f"--epochs ({d.schedule})")
+    p.add_argument("--weight-decay", type=float, default=d.weight_decay,
+                   help=f"decoupled weight decay (AdamW); 0 = plain Adam ({d.weight_decay:g})")
     p.add_argument("--net", default=None, metavar="JSON",
                    help='NetConfig overrides, e.g. \'{"channels": [8, 16, 32]}\' (grid shape '
                         "and voxel always come from the dataset)")
@@ -36,19 +41,31 @@ def add_train_args(p) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def config_from_args(args):
+    """(TrainConfig, NetConfig overrides or None) from ``add_train_args`` arguments; raises
+    ValueError on a bad value."""
+    from lgas_jax._src.training import TrainConfig
+
+    cfg = TrainConfig(lr=args.lr, batch=args.batch, epochs=args.epochs, patience=args.patience,
+                      seed=args.seed, schedule=args.schedule, weight_decay=args.weight_decay)
+    try:
+        overrides = json.loads(args.net) if args.net else None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"--net is not JSON: {e}") from None
+    if overrides is not None and not isinstance(overrides, dict):
+        raise ValueError("--net must be a JSON object, e.g. '{\"channels\": [8]}'")
+    return cfg, overrides
+
+
 def cmd_train(args, devices=None) -> int:
     """devices: the validated --devices (None: one device, no mesh)."""
     from lgas_jax._src.cli import UsageError
-    from lgas_jax._src.training import TrainConfig, train_from_dir
+    from lgas_jax._src.training import train_from_dir
 
     try:
-        cfg = TrainConfig(lr=args.lr, batch=args.batch, epochs=args.epochs,
-                          patience=args.patience, seed=args.seed)
-        overrides = json.loads(args.net) if args.net else None
-    except (ValueError, json.JSONDecodeError) as e:
+        cfg, overrides = config_from_args(args)
+    except ValueError as e:
         raise UsageError(f"lgas train: {' '.join(str(e).split())}") from None
-    if overrides is not None and not isinstance(overrides, dict):
-        raise UsageError("lgas train: --net must be a JSON object, e.g. '{\"channels\": [8]}'")
     meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
                           extra_meta={"command": shlex.join(["lgas"] + sys.argv[1:])},
                           resume=not args.no_resume, progress=not args.no_progress,

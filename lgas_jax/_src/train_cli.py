@@ -7,8 +7,9 @@ import json
 import shlex
 import sys
 
+from lgas_jax._src.cli_train import add_train_args, config_from_args
 from lgas_jax._src.distributed import maybe_initialize_distributed, resolve_mesh
-from lgas_jax._src.training import TrainConfig, train_from_dir
+from lgas_jax._src.training import train_from_dir
 
 
 def build_parser(prog: str = "train_scorenet.py") -> argparse.ArgumentParser:
@@ -16,24 +17,10 @@ def build_parser(prog: str = "train_scorenet.py") -> argparse.ArgumentParser:
         "Train ROI-ScoreNet (--kind roi, target: ROI coverage) or ScoreNet (--kind scene, "
         "target: whole-interior coverage) on a dataset made by generate_dataset. Resumes from "
         "the latest epoch checkpoint in --out; the best model is OUT/best.msgpack + best.json."))
-    p.add_argument("--data", required=True, help="dataset directory (with manifest.json)")
-    p.add_argument("--kind", choices=("roi", "scene"), default="roi")
-    p.add_argument("--out", required=True, help="run directory for checkpoints")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--epochs", type=int, default=TrainConfig.epochs)
-    p.add_argument("--batch", type=int, default=TrainConfig.batch)
-    p.add_argument("--lr", type=float, default=TrainConfig.lr)
-    p.add_argument("--patience", type=int, default=TrainConfig.patience,
-                   help="stop after this many epochs without a better validation RMSE")
-    p.add_argument("--net", default=None, metavar="JSON",
-                   help='NetConfig overrides as JSON, e.g. \'{"channels": [8, 16]}\' (grid '
-                        'shape and voxel always come from the dataset)')
+    add_train_args(p)
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="data-parallel over the first N devices (--batch must be a multiple of "
                         "N); default: one device")
-    p.add_argument("--no-resume", action="store_true",
-                   help="refuse to continue a run found in --out (default: resume it)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
@@ -42,11 +29,7 @@ def main(argv=None, prog: str = "train/train_scorenet.py") -> dict:
     args = build_parser(prog).parse_args(argv)
     maybe_initialize_distributed()  # multi-host launches (srun, mpirun): before any JAX work
     try:
-        cfg = TrainConfig(lr=args.lr, batch=args.batch, epochs=args.epochs,
-                          patience=args.patience, seed=args.seed)
-        overrides = json.loads(args.net) if args.net else None
-        if overrides is not None and not isinstance(overrides, dict):
-            raise ValueError("--net must be a JSON object")
+        cfg, overrides = config_from_args(args)
         mesh = resolve_mesh(args.devices)
         if mesh is not None and args.batch % mesh.size:
             raise ValueError(f"--batch {args.batch} must be a multiple of --devices {mesh.size}")

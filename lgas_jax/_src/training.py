@@ -35,13 +35,17 @@ TARGETS = {"roi": "coverage", "scene": "scene_coverage"}
 class TrainConfig:
     """lr: Adam step; batch: training batch (last partial batch dropped: static shapes, and
     BatchNorm needs a real batch); epochs: maximum; patience: epochs without a better
-    validation RMSE before stopping; seed: init and shuffling."""
+    validation RMSE before stopping; seed: init and shuffling; schedule: "constant" lr, or
+    "cosine" decay from lr to lr/100 over ``epochs`` (a small step at the end lets the net settle
+    into a minimum instead of hopping around it); weight_decay: decoupled (AdamW) decay."""
 
     lr: float = struct.field(pytree_node=False, default=1e-3)
     batch: int = struct.field(pytree_node=False, default=64)
     epochs: int = struct.field(pytree_node=False, default=60)
     patience: int = struct.field(pytree_node=False, default=8)
     seed: int = struct.field(pytree_node=False, default=0)
+    schedule: str = struct.field(pytree_node=False, default="constant")
+    weight_decay: float = struct.field(pytree_node=False, default=0.0)
 
     def __post_init__(self):
         if not (isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and self.lr > 0):
@@ -50,12 +54,30 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+        if self.schedule not in ("constant", "cosine"):
+            raise ValueError(f"TrainConfig.schedule must be 'constant' or 'cosine', got "
+                             f"{self.schedule!r}")
+        if not (isinstance(self.weight_decay, (int, float)) and 0 <= self.weight_decay < 1):
+            raise ValueError(f"TrainConfig.weight_decay must be in [0, 1), got "
+                             f"{self.weight_decay!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"TrainConfig.seed must be a non-negative integer, got {self.seed!r}")
 
     def resume_key(self) -> dict:
         """Settings a resumed run must share with the original (epochs may grow)."""
-        return {"lr": self.lr, "batch": self.batch, "patience": self.patience, "seed": self.seed}
+        key = {"lr": self.lr, "batch": self.batch, "patience": self.patience, "seed": self.seed}
+        if self.schedule != "constant" or self.weight_decay:  # older runs resume as before
+            key.update(schedule=self.schedule, epochs=self.epochs, weight_decay=self.weight_decay)
+        return key
+
+    def optimizer(self, steps_per_epoch: int):
+        """The optax transformation: Adam (or AdamW) with this config's schedule."""
+        lr = self.lr
+        if self.schedule == "cosine":
+            lr = optax.cosine_decay_schedule(self.lr, self.epochs * steps_per_epoch, alpha=0.01)
+        if self.weight_decay:
+            return optax.adamw(lr, weight_decay=self.weight_decay)
+        return optax.adam(lr)
 
 
 def rankdata(a) -> np.ndarray:
@@ -131,7 +153,7 @@ def _check_batch(batch: int, mesh) -> None:
 
 
 @functools.lru_cache(maxsize=16)
-def make_step_fns(net, lr: float, mesh=None):
+def make_step_fns(net, lr, mesh=None):
     """(tx, step, predict) for ``net``; cached so that repeated fits reuse the compiles.
 
     step(params, batch_stats, opt_state, batch) -> (params, batch_stats, opt_state, loss);
@@ -141,7 +163,7 @@ def make_step_fns(net, lr: float, mesh=None):
     BatchNorm moments are means over the whole batch, so XLA all-reduces them and the gradients
     are averaged over devices: the same update as on one device, up to float rounding.
     """
-    tx = optax.adam(lr)
+    tx = lr if isinstance(lr, optax.GradientTransformation) else optax.adam(lr)
 
     def loss_fn(params, batch_stats, b):
         pred, upd = net.apply({"params": params, "batch_stats": batch_stats}, b["grid"], b["roi"],
@@ -225,7 +247,9 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         raise ValueError("the validation set is empty")
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
-    tx, step, predict = make_step_fns(net, float(cfg.lr), mesh)
+    tx, step, predict = make_step_fns(net, cfg.optimizer(len(train) // cfg.batch)
+                                      if cfg.schedule != "constant" or cfg.weight_decay
+                                      else float(cfg.lr), mesh)
     take = gather if mesh is None else sharded_gather(mesh)
     d_train = _device_data(train, kind, net.use_roi, mesh)
     d_val = _device_data(val, kind, net.use_roi, mesh)

@@ -58,13 +58,7 @@ def save_checkpoint(stem, tree, meta: dict, type_: str = "model") -> str:
 def read_meta(path) -> dict:
     """The JSON half of a checkpoint (validated)."""
     jpath = _stem(path) + ".json"
-    try:
-        with open(jpath) as f:
-            meta = json.load(f)
-    except FileNotFoundError as e:
-        raise CheckpointError(f"checkpoint metadata {jpath} does not exist") from e
-    except (OSError, ValueError) as e:
-        raise CheckpointError(f"checkpoint metadata {jpath} is corrupted or truncated: {e}") from e
+    meta = fileio.read_json(jpath, CheckpointError, "checkpoint metadata")
     if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
         raise CheckpointError(f"{jpath} is not an {_FORMAT} file")
     if meta.get("version") != _VERSION:

@@ -91,3 +91,15 @@ def load_npz_bytes(data: bytes) -> dict:
     """Inverse of ``npz_bytes``; zip CRCs catch corruption that a checksum was not given for."""
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
         return {k: z[k] for k in z.files}
+
+
+def read_json(path, error: type, what: str):
+    """Parse the JSON file ``path``; a missing, unreadable or corrupted file raises ``error``
+    with a message naming ``what`` and the file."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except FileNotFoundError as e:
+        raise error(f"{what} {path} does not exist") from e
+    except (OSError, ValueError) as e:
+        raise error(f"{what} {path} is unreadable, corrupted or truncated: {e}") from e

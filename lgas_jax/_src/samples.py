@@ -195,13 +195,7 @@ def split_scenes(scene_ids, seed: int, fractions=SPLIT_FRACTIONS) -> dict:
 
 def load_manifest(out_dir) -> dict:
     path = os.path.join(os.fspath(out_dir), MANIFEST)
-    try:
-        with open(path) as f:
-            m = json.load(f)
-    except FileNotFoundError as e:
-        raise DatasetError(f"no dataset manifest at {path}") from e
-    except (OSError, ValueError) as e:
-        raise DatasetError(f"dataset manifest {path} is unreadable or corrupted: {e}") from e
+    m = fileio.read_json(path, DatasetError, "dataset manifest")
     if not isinstance(m, dict) or m.get("format") != _FORMAT or m.get("version") != _VERSION:
         raise DatasetError(f"{path} is not a {_FORMAT} v{_VERSION} manifest")
     return m

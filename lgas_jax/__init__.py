@@ -30,9 +30,18 @@ from lgas_jax._src.checkpoint import load_checkpoint, load_scorenet
 from lgas_jax._src.distributed import make_mesh
 from lgas_jax._src.nets import NetConfig, ROIScoreNet, ScoreNet, predict_coverage, viewpoint_scorer
 from lgas_jax._src.pipeline import METHODS, EpisodeResult, SensingConfig, run_episode
-from lgas_jax._src.pipeline.evaluate import evaluate
 from lgas_jax._src.plots import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.plots_scene import scene_figure
 from lgas_jax._src.training import TrainConfig, fit
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    # evaluate is loaded on first use, so ``python -m lgas_jax._src.pipeline.evaluate`` (which
+    # imports this package first) runs its module cleanly as a script
+    if name in ("evaluate", "EvalResult"):
+        from lgas_jax._src.pipeline import evaluate as _evaluate
+
+        return getattr(_evaluate, name)
+    raise AttributeError(f"module 'lgas_jax' has no attribute {name!r}")

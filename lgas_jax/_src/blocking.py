@@ -100,9 +100,16 @@ def blocking_scores(points, point_object, camera_pos, roi_box, num_objects: int)
 
 @functools.partial(jax.jit, static_argnames=("cam",))
 def _object_points(depth, seg, view, cam: CameraConfig, voxel, origin):
-    rot = look_at_rotation(view)
+    return object_points_rt(depth, seg, look_at_rotation(view), view[:3], cam, voxel, origin)
+
+
+@functools.partial(jax.jit, static_argnames=("cam",))
+def object_points_rt(depth, seg, rotation, position, cam, voxel, origin):
+    """``object_points`` (no input checks) for any camera pose: rotation (3, 3) camera-to-world
+    (OpenCV axes as columns), position (3,) world; cam: static intrinsics, anything with
+    width, height, fx, fy, cx, cy (a CameraConfig or robot.frames.Intrinsics)."""
     pc = pixel_directions(cam) * depth[..., None]           # (H, W, 3) camera frame, z = depth
-    world = (pc @ rot.T + view[:3]).reshape(-1, 3)
+    world = (pc @ rotation.T + position).reshape(-1, 3)
     obj = seg.reshape(-1)
     valid = (depth.reshape(-1) > 0) & jnp.isfinite(depth.reshape(-1)) & (obj >= 0)
     ijk = jnp.floor((jnp.where(valid[:, None], world, origin) - origin) / voxel)

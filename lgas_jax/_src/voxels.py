@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lgas_jax._src import render as render_lib
-from lgas_jax._src.camera import CameraConfig, project
+from lgas_jax._src.camera import CameraConfig, look_at_rotation
 
 OUTSIDE, UNKNOWN, FREE, OCCUPIED = -1, 0, 1, 2
 
@@ -93,20 +93,41 @@ def init_grid(scene, grid: GridConfig | None = None) -> VoxelState:
 
 
 def integrate(state: VoxelState, depth, view, cam: CameraConfig) -> VoxelState:
-    """Voxel-centric depth integration (as in TSDF fusion).
+    """Voxel-centric depth integration (as in TSDF fusion) of a frame taken from ``view``.
 
     A voxel becomes observed when its centre projects into the image (nearest pixel) and its
     z-depth is in front of, or within half a voxel of, the depth there (0 = no return = free
     ray to max range). Within half a voxel of the surface it is occupied, in front of it free.
     Labels only rise (unknown < free < occupied): observing never removes information.
-    depth: (H, W) z-depth (m); view: (6,).
+    depth: (H, W) z-depth (m); view: (6,). Same rule as ``integrate_pose`` (one implementation).
     """
+    view = jnp.asarray(view, jnp.float32)
+    return integrate_rt(state, depth, look_at_rotation(view), view[:3], *cam.intrinsics)
+
+
+def integrate_pose(state: VoxelState, depth, pose, fx, fy, cx, cy) -> VoxelState:
+    """``integrate`` for a frame given by a (4, 4) camera-to-world pose (OpenCV camera frame:
+    x right, y down, z forward) and pinhole intrinsics in pixels; depth: (H, W) z-depth (m),
+    0 = no return. For a real camera, whose pose is not a roll-free look-at viewpoint."""
+    pose = jnp.asarray(pose, jnp.float32)
+    return integrate_rt(state, depth, pose[:3, :3], pose[:3, 3], fx, fy, cx, cy)
+
+
+def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy) -> VoxelState:
+    """The integration rule of ``integrate`` (see there) for any camera: rotation (3, 3)
+    camera-to-world (columns = OpenCV camera axes in the world frame), position (3,) world,
+    fx, fy, cx, cy pinhole intrinsics (pixels); the image size is ``depth.shape`` (H, W)."""
     voxel = state.voxel
+    height, width = depth.shape
     centers = _centers_from_origin(state.origin, state.grid)
-    u, v, z = project(centers, view, cam)
+    # the same arithmetic as camera.project, with the rotation given instead of derived
+    pc = (centers - position) @ rotation
+    z = pc[..., 2]
+    zs = jnp.where(z > 1e-6, z, 1e-6)
+    u, v = fx * pc[..., 0] / zs + cx, fy * pc[..., 1] / zs + cy
     ui, vi = jnp.round(u).astype(jnp.int32), jnp.round(v).astype(jnp.int32)
-    in_img = (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height) & (z > 1e-3)
-    d = depth[jnp.clip(vi, 0, cam.height - 1), jnp.clip(ui, 0, cam.width - 1)]
+    in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
+    d = depth[jnp.clip(vi, 0, height - 1), jnp.clip(ui, 0, width - 1)]
     d = jnp.where(d > 0, d, jnp.inf)
     half = voxel / 2
     occupied = in_img & (jnp.abs(z - d) <= half)

@@ -89,13 +89,16 @@ def _readings(word: str, is_head: bool) -> list[tuple]:
     if word in lx.GENERIC_HEADS:
         r.append(("generic",))
     if not r:
-        r.append(("ignore",) if word in lx.MODIFIERS else ("unknown",))
+        # any other word may still be a word of an object's own name (a detector's label such
+        # as "toaster", see labels.py); catalog objects never fit it, so for a simulated scene
+        # it stays an unknown word
+        r.append(("ignore",) if word in lx.MODIFIERS else ("noun", word))
     return r
 
 
 def _noun_level(word: str, o: Obj) -> int:
     """2: a word of the item's name (or a synonym of one); 1: a synonym of its shape; 0: no."""
-    if lx.NAME_SYNONYMS.get(word) in o.name_words:
+    if lx.NAME_SYNONYMS.get(word, word) in o.name_words:
         return 2
     return 1 if lx.SHAPES.get(word) == o.item.shape else 0
 
@@ -166,8 +169,13 @@ def ground(scene, anchor, *, strict: bool = False) -> int:
     Raises PromptError: unknown words (with what the scene holds), no object fits them all,
     several fit (listing their descriptions), empty scene.
     """
+    return ground_objects(scene_objects(scene), anchor, strict=strict)
+
+
+def ground_objects(objs, anchor, *, strict: bool = False) -> int:
+    """``ground`` over a list of ``Obj`` instead of a scene (e.g. a robot's detections,
+    labels.py); returns the ``slot`` of the object named. Same rules and errors."""
     words = _words_of(anchor)
-    objs = scene_objects(scene)
     phrase = " ".join(words)
     if not objs:
         raise PromptError("The scene has no objects to look from.", "empty_scene")
@@ -269,7 +277,8 @@ def summary(objs) -> str:
     """'a red soda can, 2 blue cereal boxes and a white mug' (colour + catalog name)."""
     counts: dict[str, int] = {}
     for o in objs:
-        key = o.item.name if o.color in o.item.name.split() else f"{o.color} {o.item.name}"
+        key = (o.item.name if o.color in o.item.name.split()
+               else f"{o.color} {o.item.name}".strip())  # a detection may have no colour
         counts[key] = counts.get(key, 0) + 1
     parts = [f"{n} {_plural(k)}" if n > 1 else f"{'an' if k[0] in 'aeiou' else 'a'} {k}"
              for k, n in counts.items()]

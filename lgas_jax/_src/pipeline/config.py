@@ -13,6 +13,7 @@ from flax import struct
 
 from lgas_jax._src.camera import CameraConfig
 from lgas_jax._src.gmm import MPCConfig
+from lgas_jax._src.robot.noise import SensorNoise
 from lgas_jax._src.views import ViewConfig
 from lgas_jax._src.voxels import GridConfig
 
@@ -46,6 +47,12 @@ class SensingConfig:
     in a calibration on random scenes; the sum scales with 1/voxel^2 if the grid changes);
     min_visible_points: voxelized points an object needs in
     the current frame to count as visible (ignores one-pixel slivers);
+    revisit_radius (m), revisit_angle_deg: a candidate viewpoint whose camera lies within
+    revisit_radius of the overview's or of a viewpoint already taken, looking within
+    revisit_angle_deg of its direction, is not a new viewpoint -- the scene is restored after
+    each removal phase, so it would see again what was seen -- and GMM-MPC may not pick it
+    (the paper counts unique viewpoints; a scorer's error must not make the robot return to
+    the same spot). revisit_radius 0 turns this off;
     integrate_overview: True (default): observe(v^0) of Alg. 2 line 3 also updates the belief,
     so S^0 holds the overview's depth -- as in the training data (datagen: every situation
     starts from the belief after v0), so the nets see what they were trained on. False: S^0 =
@@ -53,7 +60,10 @@ class SensingConfig:
     viewpoint is planned).
     grid, cam, views: voxel grid, the robot's camera, viewpoint limits;
     mpc: GMM-MPC budget of the ScoreNet methods; cheap_mpc, ig_cam, oracle_cam: budget and
-    scoring cameras of IG and Oracle (see CHEAP_MPC); ig_step: IG ray-march step, in voxels.
+    scoring cameras of IG and Oracle (see CHEAP_MPC); ig_step: IG ray-march step, in voxels;
+    sensor_noise: None (default): perfect depth and masks; a ``SensorNoise``: every frame the
+    episode integrates passes through that sensor model (robot/noise.py; the Oracle's scoring
+    renders stay perfect, it is an upper bound).
     """
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
@@ -61,6 +71,8 @@ class SensingConfig:
     max_removals_per_view: int | None = struct.field(pytree_node=False, default=3)
     min_block_score: float = struct.field(pytree_node=False, default=1.0)
     min_visible_points: int = struct.field(pytree_node=False, default=3)
+    revisit_radius: float = struct.field(pytree_node=False, default=0.10)
+    revisit_angle_deg: float = struct.field(pytree_node=False, default=15.0)
     integrate_overview: bool = struct.field(pytree_node=False, default=True)
     grid: GridConfig = struct.field(pytree_node=False, default_factory=GridConfig)
     cam: CameraConfig = struct.field(pytree_node=False, default_factory=CameraConfig)
@@ -70,6 +82,7 @@ class SensingConfig:
     ig_cam: CameraConfig = struct.field(pytree_node=False, default=IG_CAMERA)
     oracle_cam: CameraConfig = struct.field(pytree_node=False, default=ORACLE_CAMERA)
     ig_step: float = struct.field(pytree_node=False, default=0.5)
+    sensor_noise: SensorNoise | None = struct.field(pytree_node=False, default=None)
 
     def __post_init__(self):
         if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
@@ -81,6 +94,10 @@ class SensingConfig:
         if r is not None and (not _is_int(r) or not 0 <= r <= 256):
             raise ValueError(f"SensingConfig.max_removals_per_view must be None or an integer in "
                              f"[0, 256], got {r!r}")
+        for name, hi in (("revisit_radius", 1.0), ("revisit_angle_deg", 180.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= hi):
+                raise ValueError(f"SensingConfig.{name} must be in [0, {hi}], got {v!r}")
         if not (isinstance(self.min_block_score, (int, float))
                 and math.isfinite(self.min_block_score) and self.min_block_score >= 0):
             raise ValueError(f"SensingConfig.min_block_score must be finite and >= 0, got "
@@ -97,6 +114,9 @@ class SensingConfig:
             if not isinstance(getattr(self, name), typ):
                 raise ValueError(f"SensingConfig.{name} must be a {typ.__name__}, got "
                                  f"{type(getattr(self, name)).__name__}")
+        if self.sensor_noise is not None and not isinstance(self.sensor_noise, SensorNoise):
+            raise ValueError(f"SensingConfig.sensor_noise must be None or a SensorNoise, got "
+                             f"{type(self.sensor_noise).__name__}")
         if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
             raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
                              f"{self.ig_step!r}")
@@ -117,8 +137,11 @@ class SensingConfig:
                     max_removals_per_view=self.max_removals_per_view,
                     min_block_score=self.min_block_score,
                     min_visible_points=self.min_visible_points,
+                    revisit_radius=self.revisit_radius, revisit_angle_deg=self.revisit_angle_deg,
                     integrate_overview=self.integrate_overview,
                     voxel=self.grid.voxel, grid_extent=list(self.grid.extent),
                     cam=cam(self.cam), ig_cam=cam(self.ig_cam), oracle_cam=cam(self.oracle_cam),
                     mpc=m(self.mpc), cheap_mpc=m(self.cheap_mpc), ig_step=self.ig_step,
-                    reach=self.views.reach)
+                    reach=self.views.reach,
+                    sensor_noise=None if self.sensor_noise is None
+                    else self.sensor_noise.to_dict())

@@ -45,6 +45,7 @@ from lgas_jax._src.pipeline.config import SensingConfig
 from lgas_jax._src.pipeline.removal import frame_objects, select_object
 from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel, robot_seconds
 from lgas_jax._src.pipeline.scorers import Scorer, make_score_fn
+from lgas_jax._src.robot.noise import apply_sensor_noise, frame_noise_key
 from lgas_jax._src.scene import Scene
 from lgas_jax._src.views import feasible, initial_viewpoint, search_bounds
 from lgas_jax._src.voxels import coverage, init_grid, integrate
@@ -97,19 +98,43 @@ def _log(rec: EpisodeRecord, view_idx, removed, cov, active) -> EpisodeRecord:
                        step_active=rec.step_active.at[i].set(active), n_steps=i + 1)
 
 
+def revisits(views, visited, n_visited, cfg: SensingConfig):
+    """(B,) bool: candidate ``views`` (B, 6) that repeat one of the first ``n_visited`` rows of
+    ``visited`` (V, 6): camera within cfg.revisit_radius and viewing direction within
+    cfg.revisit_angle_deg. Such a view, with the scene restored, sees what that one saw."""
+    if cfg.revisit_radius <= 0:
+        return jnp.zeros(views.shape[:1], bool)
+
+    def unit(d):
+        return d / jnp.maximum(jnp.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+
+    near = jnp.linalg.norm(views[:, None, :3] - visited[None, :, :3], axis=-1) < cfg.revisit_radius
+    cos = (unit(views[:, None, 3:] - views[:, None, :3])
+           * unit(visited[None, :, 3:] - visited[None, :, :3])).sum(-1)
+    same = near & (cos > jnp.cos(jnp.deg2rad(cfg.revisit_angle_deg)))
+    return jnp.any(same & (jnp.arange(visited.shape[0]) < n_visited)[None, :], axis=1)
+
+
 def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Scorer,
-                   cfg: SensingConfig):
+                   cfg: SensingConfig, visited=None, n_visited=0):
     """One GMM-MPC decision (Alg. 2 line 7 = Alg. 1) for ONE scene and belief.
 
     The scorer's expensive part runs once (the nets' trunk), then every candidate is scored in
     batches; the search box is ``views.search_bounds`` and ``views.feasible`` on ``state``
     filters it. Returns (view (6,), score ()): the best feasible view, or v0 with score -inf
-    when no sampled view is feasible.
+    when no sampled view is feasible. visited (V, 6), n_visited: viewpoints already taken;
+    candidates that repeat one of them (``revisits``) are infeasible.
     """
     mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
     lower, upper = search_bounds(scene, cfg.views)
     score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
-    feas = functools.partial(feasible, scene=scene, state=state, cfg=cfg.views)
+
+    def feas(views):
+        ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
+        if visited is None:
+            return ok
+        return ok & ~revisits(views, visited, n_visited, cfg)
+
     best, _, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
     ok = jnp.isfinite(scores[0])
     return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), scores[0]
@@ -130,13 +155,23 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
     roi_box = jnp.asarray(roi_box, jnp.float32)
     v0 = initial_viewpoint(scene, cfg.views)
     state = init_grid(scene, cfg.grid)
+    episode_key = key
+
+    def shot(sc, view, frame):
+        """Image number ``frame`` of the episode (0 = I^0), through cfg.sensor_noise if set
+        (its key depends on the episode key and the frame only: recordings redraw it)."""
+        r = render_lib.render_jit(sc, view, cam)
+        if cfg.sensor_noise is None:
+            return r
+        return apply_sensor_noise(frame_noise_key(episode_key, frame), r, cfg.sensor_noise)
+
     if cfg.integrate_overview:  # Alg. 2 line 3: observe(v^0)
-        state = integrate(state, render_lib.render_jit(scene, v0, cam).depth, v0, cam)
+        state = integrate(state, shot(scene, v0, 0).depth, v0, cam)
     cov0 = coverage(state, roi_mask)
 
-    def look(state, active, view):
+    def look(state, active, view, frame):
         """observe(v) of Alg. 2: image with the present objects, belief update, coverage."""
-        r = render_lib.render_jit(scene.with_active(active), view, cam)
+        r = shot(scene.with_active(active), view, frame)
         state = integrate(state, r.depth, view, cam)
         info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
         return state, coverage(state, roi_mask), info
@@ -153,9 +188,11 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         key, state, _, rec = c
         key, k_plan, k_rm = jax.random.split(key, 3)
         # Alg. 2 line 7: GMM-MPC on the current belief, the scene restored
+        # the overview and every viewpoint taken so far are excluded (see revisits)
+        visited = jnp.concatenate([v0[None], rec.views])
         view, score = plan_viewpoint(k_plan, scene, state, roi_mask, variables, scorer=scorer,
-                                     cfg=cfg)
-        state, cov, info = look(state, scene.active, view)  # line 8
+                                     cfg=cfg, visited=visited, n_visited=rec.n_views + 1)
+        state, cov, info = look(state, scene.active, view, rec.n_steps + 1)  # line 8
         vi = rec.n_views
         rec = _log(rec, vi, -1, cov, scene.active).replace(
             views=rec.views.at[vi].set(view), plan_score=rec.plan_score.at[vi].set(score))
@@ -168,7 +205,7 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         def rm_body(d):
             state, _, active, slot, _, n, rec = d
             active = active.at[slot].set(False)  # lines 12-13: pop, carry to the staging area
-            state, cov, info = look(state, active, view)  # line 14: same viewpoint
+            state, cov, info = look(state, active, view, rec.n_steps + 1)  # line 14: same view
             rec = _log(rec, vi, slot, cov, active)
             slot, found = choose(jax.random.fold_in(k_rm, n + 1), info, active)  # line 15
             return state, cov, active, slot, found, n + 1, rec

@@ -1,0 +1,309 @@
+"""A step-wise sensing session for a robot loop that owns no simulator (issue 10, paper §V-B).
+
+The robot drives; the session holds the belief S^t, the ROI and the last frame, and answers:
+
+    s = SensingSession(shelf_lo, shelf_hi, intrinsics)          # shipped ROI-ScoreNet
+    s.integrate(depth0, masks0, pose0, rgb=rgb0)                 # I^0, the overview
+    s.set_prompt("show me behind the pink cylinder", detections)  # -> Roi (§III-B)
+    while not s.done:
+        view, pose = s.next_viewpoint(key)                       # Alg. 2 line 7 (GMM-MPC)
+        ... move the camera to pose, capture ...
+        s.integrate(depth, masks, pose)                          # line 8
+        for obj in s.blocking_order(): ...                       # lines 9-16, eq. (4)
+
+It runs the simulator pipeline's own pieces: the belief update is ``voxels.integrate_rt`` (the
+rule of ``integrate``), the object points ``blocking.object_points_rt``, the scores
+``blocking_scores`` and ``blocking_order`` with the SensingConfig's thresholds, the plan
+``pipeline.episode.plan_viewpoint`` over ROI-ScoreNet, the ROI ``language.roi_box/roi_mask``
+grounded by ``language.labels.ground_labels``. The grid is the SensingConfig's (and must be the
+net's), anchored at the interior's front-bottom-centre like a simulated shelf's. Every input
+is checked first; a refused call raises SessionError / FrameError / PromptError (all
+ValueError) and leaves the session as it was.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from lgas_jax._src.blocking import blocking_order, blocking_scores, object_points_rt
+from lgas_jax._src.camera import camera_pose
+from lgas_jax._src.language import PromptError, Roi, parse_prompt, roi_box, roi_mask
+from lgas_jax._src.language.labels import ground_labels, labels_vocabulary
+from lgas_jax._src.pipeline.config import SensingConfig
+from lgas_jax._src.pipeline.episode import plan_viewpoint
+from lgas_jax._src.pipeline.scorers import Scorer
+from lgas_jax._src.robot import detections as det_lib
+from lgas_jax._src.robot.frames import Frame, Intrinsics, SessionError, check_frame
+from lgas_jax._src.voxels import coverage, init_grid, integrate_rt
+
+
+@struct.dataclass
+class _Shelf:
+    """What the simulator's functions read of a Scene: the interior box (3,) + (3,), and for
+    ``roi_box`` the anchor's centre as obj_pos (1, 3)."""
+
+    shelf_lo: jax.Array
+    shelf_hi: jax.Array
+    obj_pos: jax.Array
+
+
+# Intrinsics and voxel are static: baked in as constants exactly as the simulated episode bakes
+# its CameraConfig, so that a replayed frame gives the simulated run's numbers bit for bit.
+@functools.partial(jax.jit, static_argnames=("intr",))
+def _integrate(state, depth, rotation, position, intr):
+    return integrate_rt(state, depth, rotation, position, intr.fx, intr.fy, intr.cx, intr.cy)
+
+
+@functools.partial(jax.jit, static_argnames=("intr", "voxel"))
+def _points(depth, labels, rotation, position, origin, intr, voxel):
+    return object_points_rt(depth, labels, rotation, position, intr, jnp.float32(voxel), origin)
+
+
+@functools.partial(jax.jit, static_argnames=("grid",))
+def _roi(shelf, direction_index, grid):
+    box = roi_box(shelf, 0, direction_index, 0.0)
+    return box, roi_mask(shelf, box, grid)
+
+
+_init_grid = jax.jit(init_grid, static_argnums=1)
+_coverage = jax.jit(coverage)
+_plan = jax.jit(plan_viewpoint, static_argnames=("scorer", "cfg"))
+
+
+def _as_box(shelf_lo, shelf_hi):
+    try:
+        lo, hi = np.asarray(shelf_lo, np.float64), np.asarray(shelf_hi, np.float64)
+    except (TypeError, ValueError):
+        raise SessionError("shelf_lo and shelf_hi must be 3 numbers each") from None
+    if lo.shape != (3,) or hi.shape != (3,):
+        raise SessionError(f"shelf_lo and shelf_hi must have shape (3,), got {lo.shape} and "
+                           f"{hi.shape}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) or np.any(hi <= lo):
+        raise SessionError(f"the shelf interior box needs finite lo < hi on every axis, got "
+                           f"{lo.tolist()} and {hi.tolist()}")
+    return lo.astype(np.float32), hi.astype(np.float32)
+
+
+def _check_key(key):
+    k = jnp.asarray(key)
+    if not ((jnp.issubdtype(k.dtype, jax.dtypes.prng_key) and k.shape == ())
+            or (k.dtype == jnp.uint32 and k.shape == (2,))):
+        raise SessionError(f"key must be one jax.random key (PRNGKey or key), got dtype "
+                           f"{k.dtype} shape {k.shape}")
+    return k
+
+
+class SensingSession:
+    """Language-guided active sensing, one call per robot step (module doc).
+
+    shelf_lo, shelf_hi: (3,) world-frame corners of the shelf interior (m; x = the opening,
+    +x deeper, +z up); intrinsics: the depth camera's (fx, fy, cx, cy, width, height) as an
+    Intrinsics, a CameraConfig, a dict or 6 numbers; cfg: SensingConfig (grid, viewpoint
+    limits, GMM-MPC budget, c_max, blocking thresholds; its cam is not used); scorenet:
+    (net, variables) of an ROIScoreNet for cfg.grid, default the shipped weights
+    (``load_scorenet("roi")``), False: no planner (``next_viewpoint`` refuses).
+    """
+
+    def __init__(self, shelf_lo, shelf_hi, intrinsics, *, cfg: SensingConfig | None = None,
+                 scorenet=None):
+        cfg = SensingConfig() if cfg is None else cfg
+        if not isinstance(cfg, SensingConfig):
+            raise SessionError(f"cfg must be a SensingConfig, got {type(cfg).__name__}")
+        lo, hi = _as_box(shelf_lo, shelf_hi)
+        size, extent = hi - lo, np.asarray(cfg.grid.extent)
+        if np.any(size > extent + 1e-6):
+            raise SessionError(f"the shelf interior ({size.round(3).tolist()} m deep x wide x "
+                               f"high) does not fit the voxel grid ({extent.tolist()} m); the "
+                               "ScoreNets are trained for that grid")
+        self._intr = Intrinsics.of(intrinsics)
+        self._cfg = cfg
+        self._scorer, self._variables = self._resolve_scorenet(scorenet, cfg)
+        self._shelf = _Shelf(jnp.asarray(lo), jnp.asarray(hi), jnp.zeros((1, 3), jnp.float32))
+        self._state = _init_grid(self._shelf, cfg.grid)
+        self._frames: tuple[Frame, ...] = ()
+        self._extents: dict = {}  # object id -> (lo, hi) box of its points so far
+        self._roi: Roi | None = None
+        self._command = None
+        self._detections: tuple = ()
+        self.last_plan_score: float | None = None
+
+    @staticmethod
+    def _resolve_scorenet(scorenet, cfg):
+        if scorenet is False:
+            return None, None
+        if scorenet is None:
+            from lgas_jax._src.checkpoint import load_scorenet
+
+            scorenet = load_scorenet("roi")
+        try:
+            net, variables = scorenet
+        except (TypeError, ValueError):
+            raise SessionError("scorenet must be (net, variables), None (the shipped weights) "
+                               "or False (no planner)") from None
+        if not getattr(net, "use_roi", False):
+            raise SessionError(f"scorenet must be an ROIScoreNet, got {type(net).__name__}")
+        ncfg = net.cfg
+        if tuple(ncfg.grid_shape) != cfg.grid.shape or abs(ncfg.voxel - cfg.grid.voxel) > 1e-9:
+            raise SessionError(f"the ROIScoreNet expects a grid {tuple(ncfg.grid_shape)} of "
+                               f"{ncfg.voxel} m voxels, cfg.grid is {cfg.grid.shape} of "
+                               f"{cfg.grid.voxel} m: pass a SensingConfig with the net's grid")
+        return Scorer(kind="roi", net=net), variables
+
+    # ---- what the session holds ------------------------------------------------------------
+    @property
+    def cfg(self) -> SensingConfig:
+        return self._cfg
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return self._intr
+
+    @property
+    def shelf_box(self) -> np.ndarray:
+        """(2, 3) float32 interior corners lo, hi."""
+        return np.stack([np.asarray(self._shelf.shelf_lo), np.asarray(self._shelf.shelf_hi)])
+
+    @property
+    def state(self):
+        """The belief S^t: a VoxelState on cfg.grid (labels -1/0/1/2)."""
+        return self._state
+
+    @property
+    def roi(self) -> Roi | None:
+        """The Roi of the prompt (anchor = the detection id), None before ``set_prompt``."""
+        return self._roi
+
+    @property
+    def command(self):
+        """The parsed prompt (a Command), None before ``set_prompt``."""
+        return self._command
+
+    @property
+    def detections(self) -> tuple:
+        return self._detections
+
+    @property
+    def frames(self) -> tuple:
+        """Every integrated frame (Frame: depth m, ids, labels, pose, rgb), oldest first."""
+        return self._frames
+
+    @property
+    def images(self) -> list:
+        """The colour images of the frames so far (those given with rgb=), oldest first: the
+        image set I_t the user is shown (paper §III-A)."""
+        return [f.rgb for f in self._frames if f.rgb is not None]
+
+    @property
+    def coverage(self) -> float | None:
+        """ROI coverage of the belief (eq. 1) in [0, 1]; None before ``set_prompt``."""
+        if self._roi is None:
+            return None
+        return float(_coverage(self._state, self._roi.mask))
+
+    @property
+    def done(self) -> bool:
+        """Coverage has reached cfg.c_max (False before a prompt)."""
+        c = self.coverage
+        return c is not None and c >= self._cfg.c_max
+
+    # ---- the steps ---------------------------------------------------------------------------
+    def integrate(self, depth, instance_masks, camera_pose, *, rgb=None) -> float | None:
+        """Fuse one frame into the belief (Alg. 2 ``observe``); returns the new coverage.
+
+        depth: (H, W) uint16 mm or float m, 0 = invalid; instance_masks: (H, W) int label
+        image (id >= 0, negative = none) or {id: (H, W) bool}, without overlaps; camera_pose:
+        (4, 4) camera-to-world, OpenCV axes; rgb: optional (H, W, 3) uint8, kept for
+        ``images``. FrameError for a bad frame (the session is unchanged).
+        """
+        f = check_frame(depth, instance_masks, camera_pose, self._intr, rgb)
+        rot, pos = jnp.asarray(f.pose[:3, :3]), jnp.asarray(f.pose[:3, 3])
+        state = _integrate(self._state, jnp.asarray(f.depth), rot, pos, self._intr)
+        extents = self._extents
+        if f.ids.size:
+            pts, obj = self._frame_points(f)
+            extents = det_lib.update_extents(extents, pts, obj, f.ids)
+        self._state, self._extents, self._frames = state, extents, self._frames + (f,)
+        return self.coverage
+
+    def _frame_points(self, f: Frame):
+        rot, pos = jnp.asarray(f.pose[:3, :3]), jnp.asarray(f.pose[:3, 3])
+        return _points(jnp.asarray(f.depth), jnp.asarray(f.labels), rot, pos,
+                       self._state.origin, self._intr, self._cfg.grid.voxel)
+
+    def set_prompt(self, text, objects, *, backend: str = "auto") -> Roi:
+        """Paper §III-B against the user's detections: parse ``text``, ground its anchor among
+        ``objects`` (Detection / dicts with id, label, optional color and centre, or {id:
+        label}), build the ROI from the anchor's centre (given, else estimated from its points
+        so far) to the interior wall. Returns the Roi (anchor = detection id). PromptError for
+        a prompt that names no / several / an unknown detection or gives an empty ROI;
+        SessionError for bad detections. A new prompt replaces the old ROI; the belief stays.
+        """
+        dets = det_lib.check_detections(objects, *self.shelf_box)
+        objs = det_lib.grounding_objects(dets, self._extents, self._cfg.grid.voxel)
+        cmd = parse_prompt(text, backend=backend, vocabulary=labels_vocabulary(objs))
+        anchor = ground_labels(cmd, objs)
+        det = next(d for d in dets if d.id == anchor)
+        centre = det_lib.anchor_centre(det, self._extents)
+        shelf = self._shelf.replace(obj_pos=jnp.asarray(centre)[None])
+        box, mask = _roi(shelf, jnp.int32(cmd.direction_index), self._cfg.grid)
+        if not bool(mask.any()):
+            raise PromptError(f"The ROI {cmd.direction} of detection {anchor} ({det.label!r}, "
+                              f"centre {np.round(centre, 3).tolist()}) holds no voxel of the "
+                              "shelf interior. Choose another direction or object.",
+                              "empty_roi", candidates=[anchor])
+        self._roi = Roi(box=box, mask=mask, anchor=int(anchor), direction=cmd.direction)
+        self._command, self._detections = cmd, dets
+        return self._roi
+
+    def blocking_scores(self) -> dict:
+        """Eq. (4) over the last frame: {object id: (score in m, voxelized points seen)} of
+        every object its instance masks show."""
+        f = self._last_frame()
+        if not f.ids.size:
+            return {}
+        pts, obj = self._frame_points(f)
+        n = max(8, 1 << int(f.ids.size - 1).bit_length())  # few sizes, few compiles
+        box = self._roi.box
+        scores = np.asarray(blocking_scores(pts, obj, jnp.asarray(f.pose[:3, 3]),
+                                            (box[0], box[1]), n))
+        count = np.bincount(np.asarray(obj)[np.asarray(obj) >= 0], minlength=n)
+        return {int(k): (float(scores[i]), int(count[i])) for i, k in enumerate(f.ids)}
+
+    def blocking_order(self) -> list:
+        """Object ids of the last frame to remove, most blocking first (Alg. 2 lines 9 / 15:
+        the max heap of eq. 4): those with at least cfg.min_visible_points points and a score
+        above cfg.min_block_score, ties to the lower id. Empty: nothing blocks the ROI."""
+        sc = self.blocking_scores()
+        ids = sorted(sc)
+        s = np.asarray([sc[k][0] if sc[k][1] >= self._cfg.min_visible_points else 0.0
+                        for k in ids], np.float32)
+        return [ids[i] for i in blocking_order(s, self._cfg.min_block_score)]
+
+    def _last_frame(self) -> Frame:
+        if self._roi is None:
+            raise SessionError("no ROI yet: call set_prompt(text, objects) first")
+        if not self._frames:
+            raise SessionError("no frame yet: integrate(depth, masks, pose) first")
+        return self._frames[-1]
+
+    def next_viewpoint(self, key):
+        """Alg. 2 line 7: GMM-MPC over ROI-ScoreNet on the current belief (the trunk once, all
+        candidates through the head), within the search box and feasibility rule of
+        ``views`` (in front of the opening or in observed free space, within reach).
+        Returns (view (6,) camera position + look-at point, pose (4, 4) camera-to-world,
+        OpenCV) as NumPy float32. When no feasible candidate is found it is the overview
+        viewpoint v0 and ``last_plan_score`` is -inf."""
+        k = _check_key(key)
+        if self._scorer is None:
+            raise SessionError("this session has no planner (scorenet=False)")
+        if self._roi is None:
+            raise SessionError("no ROI yet: call set_prompt(text, objects) first")
+        view, score = _plan(k, self._shelf, self._state, self._roi.mask, self._variables,
+                            scorer=self._scorer, cfg=self._cfg)
+        self.last_plan_score = float(score)
+        return np.asarray(view, np.float32), np.asarray(camera_pose(view), np.float32)

@@ -18,7 +18,7 @@ NOTEBOOKS = sorted(glob.glob(os.path.join(ROOT, "notebooks", "*.ipynb")))
 # > 60 s on 2 cores (measured): still in the default run, `-m "not slow"` skips them
 SLOW = {"04_batched_throughput"}
 EXPECTED = {"00_quickstart", "01_language_and_roi", "02_data_and_training",
-            "03_planner_and_baselines", "04_batched_throughput"}
+            "03_planner_and_baselines", "04_batched_throughput", "05_real_robot_loop"}
 
 
 def _name(path):

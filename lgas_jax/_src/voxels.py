@@ -92,31 +92,39 @@ def init_grid(scene, grid: GridConfig | None = None) -> VoxelState:
     return VoxelState(labels=labels, origin=grid_origin(scene, grid), voxel=grid.voxel)
 
 
-def integrate(state: VoxelState, depth, view, cam: CameraConfig) -> VoxelState:
+def integrate(state: VoxelState, depth, view, cam: CameraConfig,
+              zero_is_free: bool = True) -> VoxelState:
     """Voxel-centric depth integration (as in TSDF fusion) of a frame taken from ``view``.
 
     A voxel becomes observed when its centre projects into the image (nearest pixel) and its
-    z-depth is in front of, or within half a voxel of, the depth there (0 = no return = free
-    ray to max range). Within half a voxel of the surface it is occupied, in front of it free.
-    Labels only rise (unknown < free < occupied): observing never removes information.
+    z-depth is in front of, or within half a voxel of, the depth there. Within half a voxel of
+    the surface it is occupied, in front of it free. Labels only rise (unknown < free <
+    occupied): observing never removes information. A depth of 0 is, with ``zero_is_free``
+    (static; default, the renderer's convention), "no return within range": the ray is free to
+    max range; without it (a real sensor, whose 0 also means "invalid") no information.
     depth: (H, W) z-depth (m); view: (6,). Same rule as ``integrate_pose`` (one implementation).
     """
     view = jnp.asarray(view, jnp.float32)
-    return integrate_rt(state, depth, look_at_rotation(view), view[:3], *cam.intrinsics)
+    return integrate_rt(state, depth, look_at_rotation(view), view[:3], *cam.intrinsics,
+                        zero_is_free=zero_is_free)
 
 
-def integrate_pose(state: VoxelState, depth, pose, fx, fy, cx, cy) -> VoxelState:
+def integrate_pose(state: VoxelState, depth, pose, fx, fy, cx, cy,
+                   zero_is_free: bool = False) -> VoxelState:
     """``integrate`` for a frame given by a (4, 4) camera-to-world pose (OpenCV camera frame:
     x right, y down, z forward) and pinhole intrinsics in pixels; depth: (H, W) z-depth (m),
-    0 = no return. For a real camera, whose pose is not a roll-free look-at viewpoint."""
+    0 = invalid by default (a real camera, whose pose is not a roll-free look-at viewpoint)."""
     pose = jnp.asarray(pose, jnp.float32)
-    return integrate_rt(state, depth, pose[:3, :3], pose[:3, 3], fx, fy, cx, cy)
+    return integrate_rt(state, depth, pose[:3, :3], pose[:3, 3], fx, fy, cx, cy,
+                        zero_is_free=zero_is_free)
 
 
-def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy) -> VoxelState:
+def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *,
+                 zero_is_free: bool = True) -> VoxelState:
     """The integration rule of ``integrate`` (see there) for any camera: rotation (3, 3)
     camera-to-world (columns = OpenCV camera axes in the world frame), position (3,) world,
-    fx, fy, cx, cy pinhole intrinsics (pixels); the image size is ``depth.shape`` (H, W)."""
+    fx, fy, cx, cy pinhole intrinsics (pixels); the image size is ``depth.shape`` (H, W);
+    zero_is_free: static, what a depth of 0 means (see ``integrate``)."""
     voxel = state.voxel
     height, width = depth.shape
     centers = _centers_from_origin(state.origin, state.grid)
@@ -128,6 +136,8 @@ def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy) -
     ui, vi = jnp.round(u).astype(jnp.int32), jnp.round(v).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
     d = depth[jnp.clip(vi, 0, height - 1), jnp.clip(ui, 0, width - 1)]
+    if not zero_is_free:  # an invalid pixel says nothing about the voxels behind it
+        in_img = in_img & (d > 0)
     d = jnp.where(d > 0, d, jnp.inf)
     half = voxel / 2
     occupied = in_img & (jnp.abs(z - d) <= half)

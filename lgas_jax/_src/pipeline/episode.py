@@ -25,6 +25,9 @@ Choices Alg. 2 leaves open (documented once):
   ``scene.active`` again). Voxel labels only rise, so space observed while an object was away
   stays observed (the coverage of eq. 1 counts it as seen).
 * Success: c >= c_max with at most ``max_views`` planned viewpoints.
+* Sensor model: with ``SensingConfig.sensor_noise`` every integrated frame (I^0 included) goes
+  through ``robot.noise.apply_sensor_noise``, keyed by the episode key and the frame number (so
+  a recording redraws it), and a depth of 0 then reads as invalid, not as free space.
 """
 
 from __future__ import annotations
@@ -165,14 +168,16 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
             return r
         return apply_sensor_noise(frame_noise_key(episode_key, frame), r, cfg.sensor_noise)
 
+    # a real sensor's 0 is "invalid", the perfect renderer's "no return within range"
+    zero_free = cfg.sensor_noise is None
     if cfg.integrate_overview:  # Alg. 2 line 3: observe(v^0)
-        state = integrate(state, shot(scene, v0, 0).depth, v0, cam)
+        state = integrate(state, shot(scene, v0, 0).depth, v0, cam, zero_free)
     cov0 = coverage(state, roi_mask)
 
     def look(state, active, view, frame):
         """observe(v) of Alg. 2: image with the present objects, belief update, coverage."""
         r = shot(scene.with_active(active), view, frame)
-        state = integrate(state, r.depth, view, cam)
+        state = integrate(state, r.depth, view, cam, zero_free)
         info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
         return state, coverage(state, roi_mask), info
 

@@ -125,7 +125,9 @@ def record_episode(key, scene, result, cfg: SensingConfig | None = None) -> Reco
                  for k in np.flatnonzero(active))
     views = np.stack([v for _, v, _, _ in shots]).astype(np.float32)
     settings = {k: getattr(cfg, k) for k in _SETTINGS}
+    # the episode integrates a perfect frame's 0 as free space, a sensor's as invalid
     settings.update(voxel=cfg.grid.voxel, grid_extent=list(cfg.grid.extent),
+                    zero_depth="free" if cfg.sensor_noise is None else "invalid",
                     sensor_noise=None if cfg.sensor_noise is None else cfg.sensor_noise.to_dict(),
                     method=result.method, success=bool(result.success))
     return Recording(
@@ -212,12 +214,14 @@ def replay(recording: Recording, *, scorenet=False, cfg: SensingConfig | None = 
            backend: str = "auto") -> Replay:
     """Feed a recording to a new SensingSession (I^0, the prompt with the detections, every
     frame) -> Replay. cfg: default ``recording.sensing_config()``; scorenet: as in the
-    session (default False: replay needs no planner)."""
+    session (default False: replay needs no planner); the session reads a depth of 0 as the
+    recorded episode did (``settings["zero_depth"]``: "free" for perfect frames)."""
     from lgas_jax._src.robot.session import SensingSession
 
     r = recording
     cfg = r.sensing_config() if cfg is None else cfg
-    s = SensingSession(r.shelf_lo, r.shelf_hi, r.intrinsics, cfg=cfg, scorenet=scorenet)
+    s = SensingSession(r.shelf_lo, r.shelf_hi, r.intrinsics, cfg=cfg, scorenet=scorenet,
+                       zero_depth=r.settings.get("zero_depth", "invalid"))
     cov, blocking = [], []
     for i in range(r.num_frames):
         if i > 0 or cfg.integrate_overview:

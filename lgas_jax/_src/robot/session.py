@@ -54,9 +54,10 @@ class _Shelf:
 
 # Intrinsics and voxel are static: baked in as constants exactly as the simulated episode bakes
 # its CameraConfig, so that a replayed frame gives the simulated run's numbers bit for bit.
-@functools.partial(jax.jit, static_argnames=("intr",))
-def _integrate(state, depth, rotation, position, intr):
-    return integrate_rt(state, depth, rotation, position, intr.fx, intr.fy, intr.cx, intr.cy)
+@functools.partial(jax.jit, static_argnames=("intr", "zero_is_free"))
+def _integrate(state, depth, rotation, position, intr, zero_is_free):
+    return integrate_rt(state, depth, rotation, position, intr.fx, intr.fy, intr.cx, intr.cy,
+                        zero_is_free=zero_is_free)
 
 
 @functools.partial(jax.jit, static_argnames=("intr", "voxel"))
@@ -106,14 +107,20 @@ class SensingSession:
     Intrinsics, a CameraConfig, a dict or 6 numbers; cfg: SensingConfig (grid, viewpoint
     limits, GMM-MPC budget, c_max, blocking thresholds; its cam is not used); scorenet:
     (net, variables) of an ROIScoreNet for cfg.grid, default the shipped weights
-    (``load_scorenet("roi")``), False: no planner (``next_viewpoint`` refuses).
+    (``load_scorenet("roi")``), False: no planner (``next_viewpoint`` refuses);
+    zero_depth: what a depth of 0 means: "invalid" (default, a real sensor: no information
+    about the voxels behind the pixel) or "free" (a perfect simulator's "no return within
+    range": the ray is free; replaying a noiseless simulated episode needs it).
     """
 
     def __init__(self, shelf_lo, shelf_hi, intrinsics, *, cfg: SensingConfig | None = None,
-                 scorenet=None):
+                 scorenet=None, zero_depth: str = "invalid"):
         cfg = SensingConfig() if cfg is None else cfg
         if not isinstance(cfg, SensingConfig):
             raise SessionError(f"cfg must be a SensingConfig, got {type(cfg).__name__}")
+        if zero_depth not in ("invalid", "free"):
+            raise SessionError(f"zero_depth must be 'invalid' or 'free', got {zero_depth!r}")
+        self._zero_is_free = zero_depth == "free"
         lo, hi = _as_box(shelf_lo, shelf_hi)
         size, extent = hi - lo, np.asarray(cfg.grid.extent)
         if np.any(size > extent + 1e-6):
@@ -222,7 +229,8 @@ class SensingSession:
         """
         f = check_frame(depth, instance_masks, camera_pose, self._intr, rgb)
         rot, pos = jnp.asarray(f.pose[:3, :3]), jnp.asarray(f.pose[:3, 3])
-        state = _integrate(self._state, jnp.asarray(f.depth), rot, pos, self._intr)
+        state = _integrate(self._state, jnp.asarray(f.depth), rot, pos, self._intr,
+                           self._zero_is_free)
         extents = self._extents
         if f.ids.size:
             pts, obj = self._frame_points(f)
@@ -284,6 +292,20 @@ class SensingSession:
                         for k in ids], np.float32)
         return [ids[i] for i in blocking_order(s, self._cfg.min_block_score)]
 
+    def _visited(self):
+        """(capacity, 6) viewpoints of the distinct frame poses so far (camera position, a
+        point 1 m along the optical axis: the revisit test reads position and direction
+        only), zero-padded to a few sizes (few compiles), and their number."""
+        poses = []
+        for f in self._frames:
+            if not any(np.array_equal(f.pose, q) for q in poses):
+                poses.append(f.pose)
+        cap = max(16, 1 << max(len(poses) - 1, 0).bit_length())
+        out = np.zeros((cap, 6), np.float32)
+        for i, q in enumerate(poses):
+            out[i] = np.concatenate([q[:3, 3], q[:3, 3] + q[:3, 2]])
+        return jnp.asarray(out), jnp.int32(len(poses))
+
     def _last_frame(self) -> Frame:
         if self._roi is None:
             raise SessionError("no ROI yet: call set_prompt(text, objects) first")
@@ -296,14 +318,18 @@ class SensingSession:
         candidates through the head), within the search box and feasibility rule of
         ``views`` (in front of the opening or in observed free space, within reach).
         Returns (view (6,) camera position + look-at point, pose (4, 4) camera-to-world,
-        OpenCV) as NumPy float32. When no feasible candidate is found it is the overview
+        OpenCV) as NumPy float32. Candidates that repeat the viewpoint of a frame integrated
+        so far (``episode.revisits``: cfg.revisit_radius / revisit_angle_deg) are excluded, as
+        in the simulated episode. When no feasible candidate is found it is the overview
         viewpoint v0 and ``last_plan_score`` is -inf."""
         k = _check_key(key)
         if self._scorer is None:
             raise SessionError("this session has no planner (scorenet=False)")
         if self._roi is None:
             raise SessionError("no ROI yet: call set_prompt(text, objects) first")
+        visited, n_visited = self._visited()
         view, score = _plan(k, self._shelf, self._state, self._roi.mask, self._variables,
-                            scorer=self._scorer, cfg=self._cfg)
+                            scorer=self._scorer, cfg=self._cfg, visited=visited,
+                            n_visited=n_visited)
         self.last_plan_score = float(score)
         return np.asarray(view, np.float32), np.asarray(camera_pose(view), np.float32)

@@ -32,6 +32,13 @@ from lgas_jax._src.nets import NetConfig, ROIScoreNet, ScoreNet, predict_coverag
 from lgas_jax._src.pipeline import METHODS, EpisodeResult, SensingConfig, run_episode
 from lgas_jax._src.plots import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.plots_scene import scene_figure
+from lgas_jax._src.robot.detections import Detection
+from lgas_jax._src.robot.frames import FrameError, Intrinsics, SessionError
+from lgas_jax._src.robot.noise import SENSOR_PRESETS, SensorNoise, apply_sensor_noise
+from lgas_jax._src.robot.recording import (Recording, RecordingError, Replay, load_recording,
+                                           record_episode, replay, replay_mismatches,
+                                           save_recording)
+from lgas_jax._src.robot.session import SensingSession
 from lgas_jax._src.training import TrainConfig, fit
 
 __version__ = "0.1.0"

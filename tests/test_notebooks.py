@@ -32,7 +32,7 @@ def _code(path):
     return nb, [c.source for c in nb.cells if c.cell_type == "code"]
 
 
-def test_the_five_notebooks_exist():
+def test_the_notebooks_exist():
     assert EXPECTED <= {_name(p) for p in NOTEBOOKS}
 
 

@@ -114,10 +114,14 @@ def _listing(d):
     return {p: (d / p).read_bytes() for p in sorted(os.listdir(d)) if not p.endswith(".tmp")}
 
 
-def test_generate_resume_identical(tmp_path):
+@pytest.mark.parametrize("writers", [1, 3])
+def test_generate_resume_identical(tmp_path, writers):
+    """A kill after three shards, a damaged shard and a stray temp file; the rerun makes only
+    what is missing and ends byte-identical, with shards written in the background or not."""
     cfg = {"voxel": SMALL_VOXEL, "note": "synthetic"}
     full = tmp_path / "full"
-    m = S.generate_dataset(full, make_fn, 58, SHARD, seed=7, config=cfg, progress=False)
+    m = S.generate_dataset(full, make_fn, 58, SHARD, seed=7, config=cfg, progress=False,
+                           writers=4 - writers)
     assert m["complete"] and m["num_shards"] == 5 and sum(m["counts"].values()) == 58
     assert [sh["count"] for sh in m["shards"]] == [12, 12, 12, 12, 10]
 
@@ -131,7 +135,9 @@ def test_generate_resume_identical(tmp_path):
         return make_fn(key, index)
 
     with pytest.raises(KeyboardInterrupt):
-        S.generate_dataset(part, dying, 58, SHARD, seed=7, config=cfg, progress=False)
+        S.generate_dataset(part, dying, 58, SHARD, seed=7, config=cfg, progress=False,
+                           writers=writers)
+    assert [sh["index"] for sh in S.load_manifest(part)["shards"]] == [0, 1, 2]
     assert not S.load_manifest(part)["complete"]
     with pytest.raises(S.DatasetError, match="incomplete"):
         S.load_split(part, "train")
@@ -141,7 +147,7 @@ def test_generate_resume_identical(tmp_path):
     (part / ".shard_00003.npz.x.tmp").write_bytes(b"partial")
     calls.clear()
     S.generate_dataset(part, lambda k, i: calls.append(i) or make_fn(k, i), 58, SHARD, seed=7,
-                       config=cfg, progress=False)
+                       config=cfg, progress=False, writers=writers)
     assert calls == [1, 3, 4]  # only the damaged and the missing shards were made again
     os.unlink(part / ".shard_00003.npz.x.tmp")
     assert _listing(part) == _listing(full)  # same shards, same manifest, byte for byte
@@ -164,6 +170,8 @@ def test_generate_rejects_mismatch_and_bad_make_fn(tmp_path):
         S.generate_dataset(tmp_path / "d", make_fn, 24, SHARD, 0, {"x": 1}, progress=False)
     with pytest.raises(ValueError, match="n_samples"):
         S.generate_dataset(tmp_path / "d", make_fn, 0, SHARD, 0, cfg, progress=False)
+    with pytest.raises(ValueError, match="writers"):
+        S.generate_dataset(tmp_path / "d", make_fn, 24, SHARD, 0, cfg, progress=False, writers=0)
 
 
 def test_load_split_by_scene(tmp_path):
@@ -188,3 +196,27 @@ def test_load_split_by_scene(tmp_path):
         S.load_split(d, "val")
     with pytest.raises(ValueError, match="split"):
         S.load_split(d, "training")
+
+
+def test_a_failed_background_write_stops_the_run_and_resumes(tmp_path, monkeypatch):
+    cfg = {"voxel": SMALL_VOXEL}
+    full = tmp_path / "full"
+    S.generate_dataset(full, make_fn, 58, SHARD, seed=7, config=cfg, progress=False, writers=1)
+    real = S.write_shard
+
+    def disk_full(path, samples):
+        if path.endswith("shard_00002.npz"):
+            raise OSError(28, "No space left on device")
+        return real(path, samples)
+
+    part = tmp_path / "part"
+    monkeypatch.setattr(S, "write_shard", disk_full)
+    with pytest.raises(OSError, match="No space"):
+        S.generate_dataset(part, make_fn, 58, SHARD, seed=7, config=cfg, progress=False,
+                           writers=3)
+    listed = [sh["index"] for sh in S.load_manifest(part)["shards"]]
+    assert 2 not in listed and {0, 1} <= set(listed)
+    assert all((part / sh["file"]).exists() for sh in S.load_manifest(part)["shards"])
+    monkeypatch.setattr(S, "write_shard", real)
+    S.generate_dataset(part, make_fn, 58, SHARD, seed=7, config=cfg, progress=False, writers=3)
+    assert _listing(part) == _listing(full)

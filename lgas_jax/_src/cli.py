@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_camera(p)
     p.add_argument("--situations", type=int, default=2, help="situations per scene (2)")
     p.add_argument("--views", type=int, default=5, help="labelled views per situation (5)")
+    p.add_argument("--writers", type=int, default=None,
+                   help="threads that compress and write shards while the next one is made "
+                        "(min(4, CPUs); 1 = write inline)")
     _add_devices(p)
     _add_progress(p)
 
@@ -235,9 +238,10 @@ def cmd_render(args) -> int:
 def cmd_generate(args) -> int:
     from lgas_jax._src.datagen import SampleConfig, generate
 
-    if args.samples < 1 or args.shard_size < 1 or args.batch_scenes < 1:
-        raise UsageError("lgas generate: --samples, --shard-size and --batch-scenes must be "
-                         "positive")
+    if args.samples < 1 or args.shard_size < 1 or args.batch_scenes < 1 or (
+            args.writers is not None and args.writers < 1):
+        raise UsageError("lgas generate: --samples, --shard-size, --batch-scenes and --writers "
+                         "must be positive")
     try:
         cfg = SampleConfig(cam=_camera(args), situations=args.situations,
                            views_per_situation=args.views)
@@ -248,7 +252,8 @@ def cmd_generate(args) -> int:
                          f"--situations x --views = {cfg.per_scene} (no scene spans two shards)")
     devices = check_devices(args)
     manifest = generate(args.out, args.samples, args.seed, cfg, args.shard_size,
-                        args.batch_scenes, progress=not args.no_progress, devices=devices)
+                        args.batch_scenes, progress=not args.no_progress, devices=devices,
+                        writers=args.writers)
     print(json.dumps({k: manifest.get(k) for k in ("n_samples", "num_shards", "counts",
                                                     "complete")}))
     print(f"wrote {args.out}/manifest.json")

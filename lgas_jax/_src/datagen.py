@@ -229,14 +229,15 @@ def make_samples(key, n: int, cfg: SampleConfig | None = None, scene_offset: int
 
 def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = None,
              shard_size: int = 500, batch_scenes: int = 16, progress: bool = True,
-             devices: int | None = None, mesh=None) -> dict:
+             devices: int | None = None, mesh=None, writers: int | None = None) -> dict:
     """``lgas generate``: a sharded, checksummed, resumable dataset of ``n_samples`` samples.
 
     Shard i holds shard_size / cfg.per_scene whole scenes with ids from i * that number, so no
     scene spans two shards and the split by scene is clean. devices / mesh: as in
     ``make_samples``; the shards (and their checksums) are the same for any device count.
     Each shard is one ``make_samples`` call, so all devices are busy when a shard's scenes
-    (shard_size / per_scene) are a multiple of batch_scenes x devices. Returns the manifest.
+    (shard_size / per_scene) are a multiple of batch_scenes x devices. writers: threads that
+    write shards while the next is made (``generate_dataset``). Returns the manifest.
     """
     from lgas_jax._src.samples import generate_dataset
 
@@ -252,4 +253,4 @@ def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = 
                             batch_scenes=batch_scenes, mesh=mesh)
 
     return generate_dataset(out_dir, make_fn, n_samples, shard_size, seed, cfg.to_dict(),
-                            progress=progress)
+                            progress=progress, writers=writers)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import numpy as np
@@ -231,8 +232,33 @@ def _shard_key(seed: int, index: int):
     return jax.random.fold_in(jax.random.PRNGKey(seed), index)
 
 
+def _checked_shard(make_fn, key, index: int, shard_size: int, n_samples: int,
+                   others) -> Samples:
+    """Shard ``index`` of make_fn, cut to the samples still needed; DatasetError when it has
+    the wrong size or shares scene ids or grid shape with the manifest entries ``others``."""
+    count = min(int(shard_size), int(n_samples) - index * int(shard_size))
+    s = make_fn(key, index)
+    try:
+        s = to_numpy(s)
+    except ValueError as e:
+        raise DatasetError(f"make_fn returned bad samples for shard {index}: {e}") from e
+    if len(s) != shard_size:
+        raise DatasetError(f"make_fn returned {len(s)} samples for shard {index}, expected "
+                           f"shard_size={shard_size}")
+    s = s.take(np.arange(count))
+    ids, shape = set(np.unique(s.scene_id).tolist()), list(s.grid.shape[1:])
+    for other in others:
+        if not ids.isdisjoint(other["scene_ids"]):
+            raise DatasetError(f"shard {index} reuses scene ids of shard {other['index']}; "
+                               f"make_fn must give globally unique scene ids")
+        if other["grid_shape"] != shape:
+            raise DatasetError(f"shard {index} has grid shape {shape}, unlike shard "
+                               f"{other['index']} ({other['grid_shape']})")
+    return s
+
+
 def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: int,
-                     config: dict, progress: bool = True) -> dict:
+                     config: dict, progress: bool = True, writers: int | None = None) -> dict:
     """Generate (or resume) a sharded dataset in ``out_dir``; returns the final manifest.
 
     make_fn(key, shard_index) -> Samples with exactly ``shard_size`` samples, deterministic in
@@ -242,12 +268,18 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
     which the nets need to express views in metres relative to the grid.
     A rerun with the same arguments skips the shards that the manifest lists with a matching
     checksum and regenerates the rest, so the result is byte-identical to an uninterrupted run.
+    writers: threads that encode, compress and write shards while ``make_fn`` makes the next
+    one (default min(4, CPUs); 1 = no overlap). The bytes do not depend on it; at most
+    ``writers`` finished shards wait in memory.
     """
     for name, v in (("n_samples", n_samples), ("shard_size", shard_size)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
             raise ValueError(f"{name} must be a positive integer, got {v!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    writers = min(4, os.cpu_count() or 1) if writers is None else writers
+    if not isinstance(writers, (int, np.integer)) or isinstance(writers, bool) or writers < 1:
+        raise ValueError(f"writers must be a positive integer, got {writers!r}")
     try:
         config = json.loads(json.dumps(config, sort_keys=True))
     except (TypeError, ValueError) as e:
@@ -281,36 +313,39 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
 
     commit()  # drops entries whose files went missing or bad, before any new work
     bar = tqdm(total=int(n_samples), initial=sum(sh["count"] for sh in done.values()),
-               unit="sample", desc="generate", disable=not progress)
-    for index in range(num_shards):
-        if index in done:
-            continue
-        count = min(int(shard_size), int(n_samples) - index * int(shard_size))
-        s = make_fn(_shard_key(seed, index), index)
-        try:
-            s = to_numpy(s)
-        except ValueError as e:
-            raise DatasetError(f"make_fn returned bad samples for shard {index}: {e}") from e
-        if len(s) != shard_size:
-            raise DatasetError(f"make_fn returned {len(s)} samples for shard {index}, expected "
-                               f"shard_size={shard_size}")
-        s = s.take(np.arange(count))
-        ids, sizes = np.unique(s.scene_id, return_counts=True)
-        shape = list(s.grid.shape[1:])
-        for other in done.values():
-            if not set(ids.tolist()).isdisjoint(other["scene_ids"]):
-                raise DatasetError(f"shard {index} reuses scene ids of shard {other['index']}; "
-                                   f"make_fn must give globally unique scene ids")
-            if other["grid_shape"] != shape:
-                raise DatasetError(f"shard {index} has grid shape {shape}, unlike shard "
-                                   f"{other['index']} ({other['grid_shape']})")
-        name = f"shard_{index:05d}.npz"
-        sha = write_shard(os.path.join(out_dir, name), s)
-        done[index] = {"index": index, "file": name, "count": count, "sha256": sha,
-                       "scene_ids": ids.tolist(), "scene_sizes": sizes.tolist(),
-                       "grid_shape": shape}
+                unit="sample", desc="generate", disable=not progress)
+    pending = {}  # index -> (future of the shard's sha256, its manifest entry)
+
+    def finish(index):
+        future, entry = pending.pop(index)
+        done[index] = dict(entry, sha256=future.result())
         commit()
-        bar.update(count)
+        bar.update(entry["count"])
+
+    # Encoding and deflating a shard takes about as long as making it on a GPU; threads (zlib
+    # and NumPy release the GIL) do it while make_fn fills the device with the next shard.
+    with ThreadPoolExecutor(int(writers), thread_name_prefix="lgas-shard") as pool:
+        try:
+            for index in range(num_shards):
+                if index in done:
+                    continue
+                s = _checked_shard(make_fn, _shard_key(seed, index), index, shard_size,
+                                   n_samples, list(done.values())
+                                   + [e for _, e in pending.values()])
+                name = f"shard_{index:05d}.npz"
+                ids, sizes = np.unique(s.scene_id, return_counts=True)
+                entry = {"index": index, "file": name, "count": len(s), "sha256": None,
+                         "scene_ids": ids.tolist(), "scene_sizes": sizes.tolist(),
+                         "grid_shape": list(s.grid.shape[1:])}
+                pending[index] = (pool.submit(write_shard, os.path.join(out_dir, name), s), entry)
+                while len(pending) > int(writers) - 1 or (
+                        pending and pending[min(pending)][0].done()):
+                    finish(min(pending))
+        finally:
+            # an interrupted run still records every shard that reached the disk
+            for index in sorted(pending):
+                if pending[index][0].exception() is None:
+                    finish(index)
     bar.close()
     all_ids = [i for sh in done.values() for i in sh["scene_ids"]]
     manifest["splits"] = split_scenes(all_ids, seed)

@@ -146,7 +146,9 @@ def test_vmap_over_scenes_and_views_equals_loop(scenes):
     for i in range(3):
         one = render(batch[i], views[i], CAM)
         np.testing.assert_array_equal(np.asarray(rb.seg[i]), np.asarray(one.seg))
-        np.testing.assert_allclose(np.asarray(rb.depth[i]), np.asarray(one.depth), atol=1e-6)
+        # a batched compile may round the elementwise ray maths 1 ulp apart from an unbatched
+        # one (XLA:CPU); at a grazing hit on a curved side that moves the depth by a few um
+        np.testing.assert_allclose(np.asarray(rb.depth[i]), np.asarray(one.depth), atol=1e-5)
         one_v = render(scenes[0], vs[i], CAM)
         np.testing.assert_array_equal(np.asarray(rv.seg[i]), np.asarray(one_v.seg))
 
@@ -170,3 +172,49 @@ def test_bad_view_shape():
 
     with pytest.raises(ValueError, match="view"):
         render(default_scene(), np.zeros(5), CAM)
+
+
+def _same_render(a, b):
+    """Tiled vs full path: depth and seg equal, normals to float rounding (rgb within a level)."""
+    np.testing.assert_array_equal(np.asarray(a.seg), np.asarray(b.seg))
+    np.testing.assert_allclose(np.asarray(a.depth), np.asarray(b.depth), rtol=0, atol=1e-5)
+    drgb = np.abs(np.asarray(a.rgb).astype(int) - np.asarray(b.rgb).astype(int))
+    assert drgb.max() <= 1 and (drgb > 0).mean() < 1e-3
+
+
+def test_tiled_cpu_path_equals_full_path(scenes):
+    """trace_tiled (tile culling, the CPU default) sees exactly what trace (every ray against
+    every primitive) sees: random scenes with inactive slots, random viewpoints, image sizes
+    that the tiles do not divide, and 1280 x 720 once."""
+    from lgas_jax._src.render import render_jit
+    from lgas_jax._src.scene import default_scene
+
+    for cam in (CAM, CameraConfig(width=50, height=37)):
+        for i in range(4):
+            s = scenes[i]
+            for view in _views(s, jax.random.PRNGKey(100 + i)):
+                _same_render(render_jit(s, view, cam, tiled=True),
+                             render_jit(s, view, cam, tiled=False))
+    s = default_scene()
+    big = CameraConfig(width=1280, height=720)
+    _same_render(render_jit(s, initial_viewpoint(s), big, tiled=True),
+                 render_jit(s, initial_viewpoint(s), big, tiled=False))
+
+
+def test_tiled_path_under_vmap(scenes):
+    """The tiled path batched over scenes and over viewpoints equals the full path."""
+    from lgas_jax._src.render import render_jit
+
+    batch = scenes[4:7]
+    views = jax.vmap(initial_viewpoint)(batch)
+    vs, _ = sample_feasible_views(jax.random.PRNGKey(1), scenes[4], init_grid(scenes[4]), 3)
+    for tiled in (True, False):
+        rb = jax.vmap(lambda s, v, t=tiled: render_jit(s, v, CAM, tiled=t))(batch, views)
+        rv = jax.vmap(lambda v, t=tiled: render_jit(scenes[4], v, CAM, tiled=t))(vs)
+        if tiled:
+            tb, tv = rb, rv
+    for i in range(3):
+        _same_render(jax.tree.map(lambda x, i=i: x[i], tb), jax.tree.map(lambda x, i=i: x[i], rb))
+        _same_render(jax.tree.map(lambda x, i=i: x[i], tv), jax.tree.map(lambda x, i=i: x[i], rv))
+        one = render_jit(batch[i], views[i], CAM, tiled=True)
+        np.testing.assert_array_equal(np.asarray(tb.seg[i]), np.asarray(one.seg))

@@ -1,8 +1,9 @@
 """Renderer throughput: our JAX ray caster vs MuJoCo's C mj_multiRay on the same rays.
 
-Counts rays/s and ray-primitive tests/s (rays x (5 boards + object slots)). Also the batched
-path: many viewpoints of one scene in one call (vmap), the way the planner and data generation
-use it. Run: python bench/render.py [--sizes 320x180,1280x720] [--batch 64]
+Counts rays/s and ray-primitive tests/s (rays x (5 boards + object slots); the tiled CPU path
+runs far fewer tests, so there it is an equivalent rate), and times the other code path (tiled
+on a CPU by default, untiled elsewhere) in the same run. Also the batched path: many viewpoints
+of one scene in one call (vmap), the way the planner and data generation use it. Run: python bench/render.py [--sizes 320x180,1280x720] [--batch 64]
 """
 
 from __future__ import annotations
@@ -71,12 +72,17 @@ def main():
     scene = lg.default_scene()
     view = lg.initial_viewpoint(scene)
     prims = 5 + scene.num_slots
+    tiled = jax.default_backend() == "cpu"  # render_jit's default path (tiled=None)
     rows = []
     for size in args.sizes.split(","):
         w, h = (int(v) for v in size.split("x"))
         cam = lg.CameraConfig(width=w, height=h)
         rays = w * h
         ours = timeit(lambda: block(render_jit(scene, view, cam).depth), args.repeats)
+        # the other code path in the same run: the untiled trace (every ray x every primitive)
+        # where ours is the CPU's tiled one, and the reverse elsewhere
+        other = timeit(lambda: block(render_jit(scene, view, cam, tiled=not tiled).depth),
+                       args.repeats)
         mj_run, ngeom = mj_setup(scene, view, cam)
         ref = timeit(mj_run, args.repeats)
         views, _ = lg.sample_feasible_views(jax.random.PRNGKey(0), scene, lg.init_grid(scene),
@@ -85,8 +91,11 @@ def main():
         bt = timeit(lambda: block(batched(scene, views, cam).depth), max(3, args.repeats // 2))
         row = dict(
             image=f"{w}x{h}", rays=rays, primitives=prims, mj_geoms=ngeom,
+            path="tiled" if tiled else "untiled",
             ours=ours, mj_multiRay=ref, ours_batched=dict(batch=args.batch, **bt),
+            ours_other_path=dict(path="untiled" if tiled else "tiled", **other),
             ours_rays_per_s=rays / ours["median_s"],
+            ours_other_path_rays_per_s=rays / other["median_s"],
             ours_tests_per_s=rays * prims / ours["median_s"],
             ours_batched_rays_per_s=rays * args.batch / bt["median_s"],
             ours_batched_tests_per_s=rays * prims * args.batch / bt["median_s"],
@@ -100,7 +109,8 @@ def main():
                        speedup_vs_mjx_ray=mj["median_s"] / ours["median_s"])
         rows.append(row)
         print(f"{w}x{h}: ours {row['ours_rays_per_s']:.3g} rays/s "
-              f"(batched {row['ours_batched_rays_per_s']:.3g}), mj_multiRay "
+              f"(batched {row['ours_batched_rays_per_s']:.3g}, {row['ours_other_path']['path']} "
+              f"{row['ours_other_path_rays_per_s']:.3g}), mj_multiRay "
               f"{row['mj_rays_per_s']:.3g} rays/s", flush=True)
     write(args.out, dict(benchmark="render", scene="default_scene", rows=rows))
 

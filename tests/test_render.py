@@ -218,3 +218,10 @@ def test_tiled_path_under_vmap(scenes):
         _same_render(jax.tree.map(lambda x, i=i: x[i], tv), jax.tree.map(lambda x, i=i: x[i], rv))
         one = render_jit(batch[i], views[i], CAM, tiled=True)
         np.testing.assert_array_equal(np.asarray(tb.seg[i]), np.asarray(one.seg))
+    # nested: scenes x viewpoints (the CPU path maps one view at a time, nested maps here)
+    vv = jnp.stack([views, views[::-1]], 1)  # (3 scenes, 2 views, 6)
+    rn = jax.vmap(jax.vmap(lambda s, v: render_jit(s, v, CAM), (None, 0)))(batch, vv)
+    for i in range(3):
+        for k in range(2):
+            full = render_jit(batch[i], vv[i, k], CAM, tiled=False)
+            _same_render(jax.tree.map(lambda x, i=i, k=k: x[i, k], rn), full)

@@ -260,6 +260,34 @@ def trace_tiled(scene: Scene, origin, dirs):
     return t, seg, jnp.stack(n, -1)
 
 
+@jax.custom_batching.custom_vmap
+def _trace_tiled_per_view(scene: Scene, origin, dirs):
+    """``trace_tiled``, which under vmap runs one batch member after another (lax.map).
+
+    Vmapping trace_tiled itself turns its while loops into batched ones, running to the longest
+    member, with batched gathers and scatters: 3-10x slower per view on XLA:CPU than one view
+    at a time, which this rule does instead. Nested vmaps nest the maps.
+    """
+    return trace_tiled(scene, origin, dirs)
+
+
+@_trace_tiled_per_view.def_vmap
+def _trace_tiled_vmap_rule(axis_size, in_batched, scene, origin, dirs):
+    del axis_size
+    args = (scene, origin, dirs)
+    leaves, tree = jax.tree.flatten(args)
+    flags = jax.tree.leaves(in_batched)
+    batched = [x for x, b in zip(leaves, flags) if b]
+
+    def one(xs):
+        it = iter(xs)
+        full = [next(it) if b else x for x, b in zip(leaves, flags)]
+        return _trace_tiled_per_view(*jax.tree.unflatten(tree, full))
+
+    out = jax.lax.map(one, batched)
+    return out, jax.tree.map(lambda _: True, out)
+
+
 def _dot3(a, b):
     """Row-wise dot of (N, 3) arrays as explicit components (XLA:CPU reduces a minor axis of 3
     slowly)."""
@@ -294,7 +322,7 @@ def _render(scene: Scene, view, cam: CameraConfig, tiled: bool | None = None) ->
     if tiled is None:
         tiled = jax.default_backend() == "cpu"
     if tiled:
-        t, seg, normal = trace_tiled(scene, view[:3], dirs)
+        t, seg, normal = _trace_tiled_per_view(scene, view[:3], dirs)
     else:
         t, seg, normal = trace(scene, view[:3], d)
     fwd = look_at_rotation(view)[:, 2]

@@ -184,9 +184,10 @@ def trace_tiled(scene: Scene, origin, dirs):
     trip count) walks rounds j = 0, 1, ... -- the (j + 1)-th candidate, ascending index, of
     every tile that has one, a prefix of the sorted tiles -- CHUNK tiles per step. It keeps a
     running (min t, first argmin) in trace's primitive order, so ties resolve as trace's argmin
-    does, with the winner's seg and normal (computed as ``_closest_hit`` does). t and seg equal
-    trace's bit for bit on XLA:CPU, normals to float rounding. Built for XLA:CPU; vmap works
-    (the loops then run to the longest batch member). Returns (t, seg, normal) flat over H * W.
+    does, with the winner's seg and normal (``_closest_hit``'s formulas). On XLA:CPU t and seg
+    came out bit-equal to trace's in the tests, normals equal to float rounding. Built for
+    XLA:CPU. Vmapped directly, its loops run to the longest batch member; ``_render`` goes
+    through ``_trace_tiled_per_view`` instead. Returns (t, seg, normal) flat over H * W.
     """
     groups, pos, rot, size, kind, seg_of, active = primitives(scene)
     h, w = dirs.shape[:2]

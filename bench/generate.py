@@ -56,7 +56,8 @@ def main():
         res["write_shard"] = dict(timing=t_w, samples_per_s=args.samples / t_w["median_s"],
                                   bytes=os.path.getsize(os.path.join(tmp, "shard.npz")))
         n = args.samples * args.shards
-        for name, writers in (("files_background", None), ("files_inline", 1)):
+        for name, writers in (("files_background", min(4, os.cpu_count() or 1)),
+                              ("files_inline", 1)):
             if not args.shards:
                 break
             runs = iter(range(10_000))
@@ -69,7 +70,7 @@ def main():
                 return m
 
             t_e = timeit(run, 2)
-            res[name] = dict(samples=n, writers=writers or min(4, os.cpu_count() or 1),
+            res[name] = dict(samples=n, writers=writers,
                              timing=t_e, samples_per_s=n / t_e["median_s"],
                              seconds_per_10k=1e4 * t_e["median_s"] / n,
                              vs_in_memory=(n / t_e["median_s"]) / res["samples_per_s"])

@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--views", type=int, default=5, help="labelled views per situation (5)")
     p.add_argument("--writers", type=int, default=None,
                    help="threads that compress and write shards while the next one is made "
-                        "(min(4, CPUs); 1 = write inline)")
+                        "(default min(4, CPUs) with a GPU, 1 = inline on a CPU backend)")
     _add_devices(p)
     _add_progress(p)
 

@@ -269,7 +269,8 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
     A rerun with the same arguments skips the shards that the manifest lists with a matching
     checksum and regenerates the rest, so the result is byte-identical to an uninterrupted run.
     writers: threads that encode, compress and write shards while ``make_fn`` makes the next
-    one (default min(4, CPUs); 1 = no overlap). The bytes do not depend on it; at most
+    one (default: min(4, CPUs) with an accelerator, 1 = no overlap on a CPU backend, where
+    the threads slowed 2-core generation by 12%). The bytes do not depend on it; at most
     ``writers`` finished shards wait in memory.
     """
     for name, v in (("n_samples", n_samples), ("shard_size", shard_size)):
@@ -277,7 +278,8 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
             raise ValueError(f"{name} must be a positive integer, got {v!r}")
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    writers = min(4, os.cpu_count() or 1) if writers is None else writers
+    if writers is None:  # on a CPU backend the writer threads take cores from make_fn
+        writers = 1 if jax.default_backend() == "cpu" else min(4, os.cpu_count() or 1)
     if not isinstance(writers, (int, np.integer)) or isinstance(writers, bool) or writers < 1:
         raise ValueError(f"writers must be a positive integer, got {writers!r}")
     try:

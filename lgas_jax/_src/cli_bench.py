@@ -156,6 +156,12 @@ def _rows_render(d):
         yield _row(f"render {im}, {b} views vmapped", r.get("ours_batched_rays_per_s"),
                    r.get("mj_rays_per_s"), r.get("batched_speedup_vs_mj"),
                    _g(r, "ours_batched", "first_call_s"), "rays/s", "mj_multiRay")
+        if "ours_other_path" in r:
+            other = _g(r, "ours_other_path", "path")
+            yield _row(f"render {im}, one view, {other} path", r.get("ours_other_path_rays_per_s"),
+                       r.get("mj_rays_per_s"), (r["ours_other_path_rays_per_s"] / r["mj_rays_per_s"]
+                                                if r.get("mj_rays_per_s") else None),
+                       _g(r, "ours_other_path", "first_call_s"), "rays/s", "mj_multiRay")
         if "mjx_ray_rays_per_s" in r:
             yield _row(f"render {im} vs vmap(mjx.ray)", r.get("ours_rays_per_s"),
                        r.get("mjx_ray_rays_per_s"), r.get("speedup_vs_mjx_ray"), None, "rays/s",
@@ -177,6 +183,16 @@ def _rows_generate(d):
     yield _row(f"make_samples ({d.get('samples')} samples, {d.get('batch_scenes')} scenes at "
                "once)", d.get("samples_per_s"), first=_g(d, "timing", "first_call_s"),
                unit="samples/s")
+    if "write_shard" in d:
+        yield _row(f"write one shard ({d.get('samples')} samples: pack, deflate, sha256)",
+                   _g(d, "write_shard", "samples_per_s"), unit="samples/s")
+    for name, how in (("files_background", "writer threads"), ("files_inline", "inline writes")):
+        if name in d:
+            e = d[name]
+            yield _row(f"lgas generate end to end, {e.get('samples')} samples to files, "
+                       f"{e.get('writers')} {how}", e.get("samples_per_s"), d.get("samples_per_s"),
+                       e.get("vs_in_memory"), _g(e, "timing", "first_call_s"), "samples/s",
+                       "in memory")
 
 
 def _rows_train(d):

@@ -1,13 +1,14 @@
 """lgas_jax: language-guided active sensing of confined, cluttered shelves, in JAX.
 
 The public API; the implementation lives in ``lgas_jax._src``. spaCy is imported only by the
-language functions, so the numeric core imports on a host without it.
+language functions, and MuJoCo only by the physics names (``to_mjx``, ``settle_*``,
+``world_poses``) on first use, so the numeric core and the robot session import on a host
+without them.
 """
 
 from lgas_jax._src.camera import CameraConfig, camera_pose, camera_rays, look_at_rotation, project
 from lgas_jax._src.catalog import CATALOG, COLOR_NAMES, Item
 from lgas_jax._src.mjcf import scene_to_mjcf
-from lgas_jax._src.physics import SettleReport, settle_mjx, settle_mujoco, to_mjx, world_poses
 from lgas_jax._src.render import Render, render
 from lgas_jax._src.scene import (Scene, SceneConfig, default_scene, make_scene, sample_scene,
                                  sample_scenes)
@@ -44,6 +45,9 @@ from lgas_jax._src.training import TrainConfig, fit
 __version__ = "0.1.0"
 
 
+_PHYSICS = ("SettleReport", "settle_mjx", "settle_mujoco", "to_mjx", "world_poses")
+
+
 def __getattr__(name):
     # evaluate is loaded on first use, so ``python -m lgas_jax._src.pipeline.evaluate`` (which
     # imports this package first) runs its module cleanly as a script
@@ -51,4 +55,12 @@ def __getattr__(name):
         from lgas_jax._src.pipeline import evaluate as _evaluate
 
         return getattr(_evaluate, name)
+    if name in _PHYSICS:  # MuJoCo is needed for the simulator only, not on a robot
+        from lgas_jax._src import physics as _physics
+
+        return getattr(_physics, name)
     raise AttributeError(f"module 'lgas_jax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + ["evaluate", "EvalResult", *_PHYSICS])

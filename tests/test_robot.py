@@ -4,6 +4,8 @@ Small like test_pipeline: 4 cm voxels, an 80x45 camera, a tiny random ROI-ScoreN
 GMM-MPC budget; c_max 0.95 so that episodes use several viewpoints and removal phases.
 """
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -334,3 +336,44 @@ def test_sensor_noise_model():
             SensorNoise(**bad)
     with pytest.raises(ValueError, match="sensor_noise"):
         SensingConfig(sensor_noise="realsense")
+
+
+def test_the_robot_path_needs_no_simulator():
+    """With MuJoCo unimportable (a robot host), the package imports and a session fuses a frame,
+    grounds a prompt against detections and plans a viewpoint."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import sys
+        sys.modules["mujoco"] = None  # any `import mujoco` now raises ImportError
+        import jax, numpy as np
+        import lgas_jax as lg
+        from lgas_jax._src.nets import NetConfig, init_variables, make_net
+        grid, cam = lg.GridConfig(voxel=0.04), lg.CameraConfig(width=80, height=45)
+        cfg = lg.SensingConfig(grid=grid, cam=cam, mpc=lg.MPCConfig(
+            num_uniform=64, iterations=2, num_samples=32, num_elites=16))
+        net = make_net("roi", NetConfig(grid_shape=grid.shape, voxel=grid.voxel, channels=(4,),
+                                        latent_channels=2, latent=16, pose_hidden=(16,),
+                                        head_hidden=(16,)))
+        scene = lg.default_scene()
+        v0 = lg.initial_viewpoint(scene)
+        r = lg.render(scene, v0, cam)
+        s = lg.SensingSession(scene.shelf_lo, scene.shelf_hi, cam, cfg=cfg,
+                              scorenet=(net, init_variables(net, jax.random.PRNGKey(0))))
+        s.integrate(np.round(np.asarray(r.depth) * 1000).astype(np.uint16), np.asarray(r.seg),
+                    np.asarray(lg.camera_pose(v0)))
+        roi = s.set_prompt("show me behind the purple cylinder",
+                           [dict(id=8, label="purple cylinder"), dict(id=7, label="pink cylinder")])
+        view, pose = s.next_viewpoint(jax.random.PRNGKey(0))
+        assert roi.anchor == 8 and 0 < s.coverage < 1 and np.isfinite(view).all()
+        try:
+            lg.to_mjx
+        except ImportError:
+            print("no-mujoco-ok")
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=600, env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "no-mujoco-ok" in out.stdout

@@ -3,7 +3,7 @@ two SENSOR_PRESETS levels (robot/noise.py), every other setting the paper's (Sen
 
 The scenes, prompts and episode keys are those of ``evaluate`` with the same seed, the same at
 every level; only the frames the episode integrates change. Each episode runs alone
-(``run_episode``), is recorded (``record_episode``) and replayed through ``SensingSession``
+(``run_episode``, keeping its frames), is recorded (``record_episode``) and replayed through ``SensingSession``
 (the replay must match it step by step: mismatches are counted). "true coverage" re-renders the
 episode's own viewpoints and object removals with a perfect sensor and integrates those
 frames: what the robot really saw, against the coverage its noisy belief claims; "verified
@@ -38,7 +38,7 @@ LEVELS = ("none",) + tuple(SENSOR_PRESETS)
 
 def run_level(level: str, scenes, tasks, keys, c_max: float) -> dict:
     noise = None if level == "none" else SENSOR_PRESETS[level]
-    cfg = SensingConfig(c_max=c_max, sensor_noise=noise)
+    cfg = SensingConfig(c_max=c_max, sensor_noise=noise, keep_frames=True)
     perfect = cfg.replace(sensor_noise=None)
     rows, mismatches, t0, compile_s = [], 0, time.perf_counter(), 0.0
     for i, task in enumerate(tasks):
@@ -46,7 +46,8 @@ def run_level(level: str, scenes, tasks, keys, c_max: float) -> dict:
         compile_s += res.compile_seconds
         rec = record_episode(keys[i], scenes[i], res, cfg)
         mismatches += len(replay_mismatches(rec, replay(rec)))
-        true = replay(record_episode(keys[i], scenes[i], res, perfect)).coverage
+        true = replay(record_episode(keys[i], scenes[i], res, perfect,
+                                     rerender=True)).coverage
         rows.append(dict(success=res.success, final=res.final_coverage, cov0=res.coverage0,
                          true=float(true[-1]), moved=res.objects_moved,
                          views=res.unique_viewpoints,

@@ -43,10 +43,11 @@ def roi_net():
 @pytest.fixture(scope="module")
 def recorded(scenes, roi_net, tmp_path_factory):
     """(scene, key, cfg, EpisodeResult, Recording loaded back from disk) for two scenes
-    noiseless and one with the heavy sensor model."""
+    noiseless and one with the heavy sensor model; scene 1's frames are re-rendered by
+    record_episode, the others are the episode's own (keep_frames)."""
     out, d = [], tmp_path_factory.mktemp("rec")
     for i, noise in ((0, None), (1, None), (2, SENSOR_PRESETS["heavy"])):
-        cfg = CFG.replace(sensor_noise=noise)
+        cfg = CFG.replace(sensor_noise=noise, keep_frames=i != 1)
         sc = scenes[i]
         text, _, _ = lg.make_prompt(jax.random.PRNGKey(100 + i), sc, grid=GRID)
         key = jax.random.PRNGKey(7 + i)
@@ -82,6 +83,20 @@ def test_replay_equals_the_simulated_episode_step_by_step(recorded, roi_net):
         removals += res.objects_moved
         assert rp.session.images and len(rp.session.images) == rec.num_frames
     assert removals > 0  # the removal phase was exercised
+
+
+def test_kept_frames_are_the_ones_the_episode_integrated(recorded):
+    sc, key, cfg, res, rec = recorded[0]
+    assert cfg.keep_frames and res.record.frame_depth is not None
+    n = rec.num_frames
+    np.testing.assert_array_equal(rec.depth, np.asarray(res.record.frame_depth)[:n])
+    np.testing.assert_array_equal(rec.labels, np.where(np.asarray(res.record.frame_seg)[:n] >= 0,
+                                                       np.asarray(res.record.frame_seg)[:n], -1))
+    assert not np.asarray(res.record.frame_depth)[n:].any()  # nothing past the last step
+    # a re-render of the same episode is the same picture, up to a float ulp of depth
+    again = record_episode(key, sc, res, cfg, rerender=True)
+    np.testing.assert_allclose(again.depth, rec.depth, atol=1e-5)
+    assert (again.labels != rec.labels).mean() < 1e-3
 
 
 def test_noisy_episode_is_finite_and_differs(recorded):

@@ -63,7 +63,13 @@ class SensingConfig:
     scoring cameras of IG and Oracle (see CHEAP_MPC); ig_step: IG ray-march step, in voxels;
     sensor_noise: None (default): perfect depth and masks; a ``SensorNoise``: every frame the
     episode integrates passes through that sensor model (robot/noise.py; the Oracle's scoring
-    renders stay perfect, it is an upper bound).
+    renders stay perfect, it is an upper bound);
+    keep_frames: False (default); True: the episode also returns the depth and segmentation of
+    every image it took (EpisodeRecord.frame_depth / frame_seg, (1 + S, H, W)), which
+    ``record_episode`` stores as they were. A re-render outside the episode's compiled program
+    can differ from them by a float ulp (XLA fuses the renderer with its neighbours there), enough
+    to flip a voxel now and then; a recording to replay step by step keeps the frames. Costs
+    (1 + S) x H x W x 8 bytes per episode.
     """
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
@@ -83,6 +89,7 @@ class SensingConfig:
     oracle_cam: CameraConfig = struct.field(pytree_node=False, default=ORACLE_CAMERA)
     ig_step: float = struct.field(pytree_node=False, default=0.5)
     sensor_noise: SensorNoise | None = struct.field(pytree_node=False, default=None)
+    keep_frames: bool = struct.field(pytree_node=False, default=False)
 
     def __post_init__(self):
         if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
@@ -105,9 +112,10 @@ class SensingConfig:
         if not _is_int(self.min_visible_points) or self.min_visible_points < 1:
             raise ValueError(f"SensingConfig.min_visible_points must be a positive integer, got "
                              f"{self.min_visible_points!r}")
-        if not isinstance(self.integrate_overview, bool):
-            raise ValueError(f"SensingConfig.integrate_overview must be a bool, got "
-                             f"{self.integrate_overview!r}")
+        for name in ("integrate_overview", "keep_frames"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"SensingConfig.{name} must be a bool, got "
+                                 f"{getattr(self, name)!r}")
         for name, typ in (("grid", GridConfig), ("cam", CameraConfig), ("views", ViewConfig),
                           ("mpc", MPCConfig), ("cheap_mpc", MPCConfig), ("ig_cam", CameraConfig),
                           ("oracle_cam", CameraConfig)):

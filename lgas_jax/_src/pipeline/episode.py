@@ -64,7 +64,10 @@ class EpisodeRecord:
     (-inf: none feasible, the camera went to v0); removals (V,): objects removed at each
     viewpoint; step_view (S,): viewpoint index of each step (-1 = padding); step_coverage (S,):
     ROI coverage after the step; step_active (S, K): objects present in the step's image;
-    n_views, n_steps, objects_moved: counts; coverage0: after v0; coverage: final; success.
+    n_views, n_steps, objects_moved: counts; coverage0: after v0; coverage: final; success;
+    frame_depth (1 + S, H, W) float32, frame_seg (1 + S, H, W) int32: the images the episode
+    integrated (0 = I^0, s + 1 = step s; zeros past n_steps), only with cfg.keep_frames, else
+    None.
     """
 
     views: jax.Array
@@ -80,6 +83,8 @@ class EpisodeRecord:
     coverage0: jax.Array
     coverage: jax.Array
     success: jax.Array
+    frame_depth: jax.Array | None = None
+    frame_seg: jax.Array | None = None
 
 
 def _empty_record(num_views: int, num_steps: int, num_slots: int) -> EpisodeRecord:
@@ -93,8 +98,11 @@ def _empty_record(num_views: int, num_steps: int, num_slots: int) -> EpisodeReco
         coverage=jnp.float32(0), success=jnp.bool_(False))
 
 
-def _log(rec: EpisodeRecord, view_idx, removed, cov, active) -> EpisodeRecord:
+def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None) -> EpisodeRecord:
     i = rec.n_steps
+    if rec.frame_depth is not None:  # cfg.keep_frames: image i + 1 is this step's
+        rec = rec.replace(frame_depth=rec.frame_depth.at[i + 1].set(frame.depth),
+                          frame_seg=rec.frame_seg.at[i + 1].set(frame.seg))
     return rec.replace(step_view=rec.step_view.at[i].set(view_idx),
                        step_removed=rec.step_removed.at[i].set(removed),
                        step_coverage=rec.step_coverage.at[i].set(cov),
@@ -170,8 +178,9 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
 
     # a real sensor's 0 is "invalid", the perfect renderer's "no return within range"
     zero_free = cfg.sensor_noise is None
+    overview = shot(scene, v0, 0) if cfg.integrate_overview or cfg.keep_frames else None
     if cfg.integrate_overview:  # Alg. 2 line 3: observe(v^0)
-        state = integrate(state, shot(scene, v0, 0).depth, v0, cam, zero_free)
+        state = integrate(state, overview.depth, v0, cam, zero_free)
     cov0 = coverage(state, roi_mask)
 
     def look(state, active, view, frame):
@@ -179,7 +188,7 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         r = shot(scene.with_active(active), view, frame)
         state = integrate(state, r.depth, view, cam, zero_free)
         info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
-        return state, coverage(state, roi_mask), info
+        return state, coverage(state, roi_mask), info, r
 
     def choose(key, info, active):
         return select_object(key, info, active, policy, cfg.min_block_score,
@@ -197,9 +206,9 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         visited = jnp.concatenate([v0[None], rec.views])
         view, score = plan_viewpoint(k_plan, scene, state, roi_mask, variables, scorer=scorer,
                                      cfg=cfg, visited=visited, n_visited=rec.n_views + 1)
-        state, cov, info = look(state, scene.active, view, rec.n_steps + 1)  # line 8
+        state, cov, info, r = look(state, scene.active, view, rec.n_steps + 1)  # line 8
         vi = rec.n_views
-        rec = _log(rec, vi, -1, cov, scene.active).replace(
+        rec = _log(rec, vi, -1, cov, scene.active, r).replace(
             views=rec.views.at[vi].set(view), plan_score=rec.plan_score.at[vi].set(score))
         slot, found = choose(jax.random.fold_in(k_rm, 0), info, scene.active)  # line 9
 
@@ -210,8 +219,8 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         def rm_body(d):
             state, _, active, slot, _, n, rec = d
             active = active.at[slot].set(False)  # lines 12-13: pop, carry to the staging area
-            state, cov, info = look(state, active, view, rec.n_steps + 1)  # line 14: same view
-            rec = _log(rec, vi, slot, cov, active)
+            state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # line 14
+            rec = _log(rec, vi, slot, cov, active, r)
             slot, found = choose(jax.random.fold_in(k_rm, n + 1), info, active)  # line 15
             return state, cov, active, slot, found, n + 1, rec
 
@@ -223,6 +232,10 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         return key, state, cov, rec
 
     rec = _empty_record(v_max, v_max * (1 + r_max), k_slots)
+    if cfg.keep_frames:
+        hw = (1 + v_max * (1 + r_max), cam.height, cam.width)
+        rec = rec.replace(frame_depth=jnp.zeros(hw, jnp.float32).at[0].set(overview.depth),
+                          frame_seg=jnp.zeros(hw, jnp.int32).at[0].set(overview.seg))
     _, _, cov, rec = jax.lax.while_loop(view_cond, view_body, (key, state, cov0, rec))
     return rec.replace(coverage0=cov0, coverage=cov, success=cov >= cfg.c_max)
 

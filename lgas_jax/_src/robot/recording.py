@@ -1,8 +1,11 @@
 """Record a simulated episode as a robot would have seen it, and replay it through the session.
 
-``record_episode`` re-renders every frame of a finished ``run_episode`` from its EpisodeRecord
-(the viewpoint and the objects present are known; the sensor noise of frame i is redrawn from
-the episode key, robot/noise.py), with the instance masks, the camera poses (4x4, OpenCV), the
+``record_episode`` takes the depth and masks of every frame of a finished ``run_episode``
+from its EpisodeRecord when the episode kept them (``SensingConfig(keep_frames=True)``: exactly
+what it integrated), else re-renders them (the viewpoint and the objects present are known;
+the sensor noise of frame i is redrawn from the episode key, robot/noise.py; a re-render can
+differ from the episode's by a float ulp, which flips a voxel in a few episodes in a hundred),
+with the colour images, the instance masks, the camera poses (4x4, OpenCV), the
 intrinsics, the prompt and the detections a segmenter would report (id = object slot, label =
 colour + catalog name, centre = the object's position). ``replay`` feeds them to a
 ``SensingSession`` in the order of Alg. 2 (I^0, the prompt, then every frame) and returns its
@@ -95,9 +98,12 @@ def _raw_key(key):
     return jnp.asarray(k, jnp.uint32)
 
 
-def record_episode(key, scene, result, cfg: SensingConfig | None = None) -> Recording:
+def record_episode(key, scene, result, cfg: SensingConfig | None = None, *,
+                   rerender: bool = False) -> Recording:
     """The Recording of ``result = run_episode(key, scene, prompt, cfg=cfg, ...)``: the same
-    key, scene and cfg (the frames are re-rendered at cfg.cam through cfg.sensor_noise)."""
+    key, scene and cfg. Depth and masks are the episode's own with cfg.keep_frames, else
+    re-rendered at cfg.cam through cfg.sensor_noise (module doc); rgb is re-rendered.
+    rerender: re-render even kept frames (the same episode seen through another sensor)."""
     cfg = SensingConfig() if cfg is None else cfg
     rec = getattr(result, "record", None)
     if rec is None or not isinstance(result.prompt, str) or not result.prompt:
@@ -111,7 +117,13 @@ def record_episode(key, scene, result, cfg: SensingConfig | None = None) -> Reco
                       int(rec.step_removed[s])))
     raw = _raw_key(key)
     frames = []
+    kept = not rerender and getattr(rec, "frame_depth", None) is not None  # cfg.keep_frames
     for i, (sc, view, _, _) in enumerate(shots):
+        if kept:
+            depth, seg = np.asarray(rec.frame_depth[i]), np.asarray(rec.frame_seg[i])
+            frames.append(render_lib.Render(depth=depth, seg=seg, rgb=np.asarray(
+                render_lib.render_jit(sc, jnp.asarray(view, jnp.float32), cfg.cam).rgb)))
+            continue
         r = render_lib.render_jit(sc, jnp.asarray(view, jnp.float32), cfg.cam)
         if cfg.sensor_noise is not None:  # the episode's own draw for frame i
             r = apply_sensor_noise(frame_noise_key(raw, i), r, cfg.sensor_noise)

@@ -43,11 +43,10 @@ def _add_camera(p, width=320, height=180):
     p.add_argument("--height", type=int, default=height, help=f"image height in pixels ({height})")
 
 
-def _add_devices(p, sharded: bool = True):
+def _add_devices(p):
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="data-parallel over the first N devices JAX sees (default: one device, "
-                        "no mesh)" + ("" if sharded else "; this command does not shard yet, "
-                                      "so N > 1 runs on one device with a warning"))
+                        "no mesh)")
 
 
 def _add_progress(p):
@@ -138,13 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "generated prompts (paper section V) and write table.md, "
                                    "table.csv (beside the paper's Table I), episodes.csv, "
                                    "density.png and run.json to --out.")
-    add_evaluate_args(p)
-    # evaluate's own arguments get --devices once it shards episodes; until then the flag is
-    # accepted and validated here, and N > 1 warns
-    sharded = any("--devices" in a.option_strings for a in p._actions)
-    if not sharded:
-        _add_devices(p, sharded=False)
-    p.set_defaults(devices_sharded=sharded)
+    add_evaluate_args(p)  # with its own --devices: episodes are sharded over the batch
 
     from lgas_jax._src.cli_bench import add_bench_args
 
@@ -157,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def check_devices(args, sharded: bool = True):
+def check_devices(args):
     """Start the multi-host runtime when launched as several processes (before any JAX work),
     then validate ``--devices`` against the devices JAX sees. Returns N or None (one device)."""
     from lgas_jax._src.distributed import make_mesh, maybe_initialize_distributed
@@ -167,9 +160,6 @@ def check_devices(args, sharded: bool = True):
     if n is None:
         return None
     make_mesh(n)  # ValueError with what is visible -> exit 2, one line
-    if n > 1 and not sharded:
-        print(f"lgas {args.command}: this command does not shard over devices yet; running on "
-              "one device", file=sys.stderr)
     return n
 
 
@@ -274,7 +264,7 @@ def cmd_evaluate(args) -> int:
     for name in ("n_scenes", "batch_size"):
         if getattr(args, name) < 1:
             raise UsageError(f"lgas evaluate: --{name.replace('_', '-')} must be positive")
-    check_devices(args, sharded=args.devices_sharded)
+    check_devices(args)
     return run(args, command=shlex.join(["lgas"] + sys.argv[1:]))
 
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field
 
 import jax
 import jax.numpy as jnp
@@ -46,7 +45,8 @@ from lgas_jax._src.gmm import gmm_mpc
 from lgas_jax._src.pipeline import methods as methods_lib
 from lgas_jax._src.pipeline.config import SensingConfig
 from lgas_jax._src.pipeline.removal import frame_objects, select_object
-from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.pipeline.result import EpisodeResult, episode_images, result_from_record
+from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.pipeline.scorers import Scorer, make_score_fn
 from lgas_jax._src.robot.noise import apply_sensor_noise, frame_noise_key
 from lgas_jax._src.scene import Scene
@@ -289,83 +289,6 @@ def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):
     return (jnp.asarray(key, jnp.uint32), f, jnp.asarray(roi_box, jnp.float32),
             jnp.asarray(roi_mask, bool), jax.tree_util.tree_map(jnp.asarray, variables),
             jnp.int32(policy))
-
-
-@dataclass
-class EpisodeResult:
-    """One episode as the user sees it (DESIGN §2). Steps as in EpisodeRecord, n = n_steps.
-
-    success: coverage >= c_max within max_views viewpoints; objects_moved: removals (each also
-    restored); unique_viewpoints: planned viewpoints (v0 excluded); coverage0: after v0;
-    coverage (n,): ROI coverage after each step; views (n_views, 6); step_view (n,): viewpoint
-    index of each step; removed (n,): slot removed just before the step's image (-1: the step
-    is a new viewpoint); removed_per_view: slots removed at each viewpoint, in order;
-    images: [I^0, I^1, ..., I^n] rgb (H, W, 3) uint8, or [] when not rendered;
-    planning_seconds: wall time of the jitted core (compile excluded, in compile_seconds, 0 when
-    cached); parse_seconds: prompt parsing and grounding; robot_seconds: modelled (robot_time.py),
-    robot_breakdown: its parts; roi: the Roi; command: the parsed Command (None if an Roi was
-    given); record: the raw EpisodeRecord (NumPy).
-    """
-
-    method: str
-    prompt: str
-    success: bool
-    objects_moved: int
-    unique_viewpoints: int
-    coverage0: float
-    final_coverage: float
-    coverage: np.ndarray
-    views: np.ndarray
-    v0: np.ndarray
-    step_view: np.ndarray
-    removed: np.ndarray
-    removed_per_view: list
-    planning_seconds: float
-    compile_seconds: float
-    parse_seconds: float
-    robot_seconds: float
-    robot_breakdown: dict
-    roi: object = None
-    command: object = None
-    record: EpisodeRecord | None = None
-    images: list = field(default_factory=list)
-
-    @property
-    def total_seconds(self) -> float:
-        """Prompt parsing + planning (wall) + modelled robot time."""
-        return self.parse_seconds + self.planning_seconds + self.robot_seconds
-
-
-def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
-                       robot: RobotTimeModel = ROBOT, **extra) -> EpisodeResult:
-    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy)."""
-    rec = jax.tree_util.tree_map(np.asarray, rec)
-    nv, ns = int(rec.n_views), int(rec.n_steps)
-    views, removals = rec.views[:nv], rec.removals[:nv]
-    step_view, removed = rec.step_view[:ns], rec.step_removed[:ns]
-    per_view = [[int(s) for s in removed[(step_view == i) & (removed >= 0)]] for i in range(nv)]
-    rt = robot_seconds(v0, views, removals, robot)
-    return EpisodeResult(
-        method=method, prompt=prompt, success=bool(rec.success),
-        objects_moved=int(rec.objects_moved), unique_viewpoints=nv,
-        coverage0=float(rec.coverage0), final_coverage=float(rec.coverage),
-        coverage=rec.step_coverage[:ns].copy(), views=views.copy(), v0=np.asarray(v0),
-        step_view=step_view.copy(), removed=removed.copy(), removed_per_view=per_view,
-        planning_seconds=float(extra.pop("planning_seconds", 0.0)),
-        compile_seconds=float(extra.pop("compile_seconds", 0.0)),
-        parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
-        robot_breakdown=rt, record=rec, **extra)
-
-
-def episode_images(scene: Scene, result: EpisodeResult, cfg: SensingConfig) -> list:
-    """[I^0, I^1, ..., I^n]: re-render what the camera saw at every step from the record (the
-    viewpoint and the objects present are known), at ``cfg.cam``."""
-    rec = result.record
-    out = [np.asarray(render_lib.render(scene, result.v0, cfg.cam).rgb)]
-    for s in range(int(rec.n_steps)):
-        sc = scene.with_active(rec.step_active[s])
-        out.append(np.asarray(render_lib.render(sc, rec.views[rec.step_view[s]], cfg.cam).rgb))
-    return out
 
 
 def check_one_scene(scene) -> None:

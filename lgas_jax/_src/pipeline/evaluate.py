@@ -29,8 +29,9 @@ from lgas_jax._src.language import PromptError, make_prompt, roi_for
 from lgas_jax._src.pipeline import methods as methods_lib
 from lgas_jax._src.pipeline import report
 from lgas_jax._src.pipeline.config import CHEAP_MPC, SensingConfig
-from lgas_jax._src.pipeline.episode import (EPISODE_AXES, compiled_episode, episode_args, ground_prompt,
-                                            result_from_record)
+from lgas_jax._src.pipeline.episode import (EPISODE_AXES, compiled_episode, episode_args,
+                                            ground_prompt)
+from lgas_jax._src.pipeline.result import result_from_record
 from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.scene import SceneConfig, sample_scenes
 from lgas_jax._src.views import initial_viewpoint

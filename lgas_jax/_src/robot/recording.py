@@ -28,6 +28,7 @@ from lgas_jax._src import catalog, fileio
 from lgas_jax._src import render as render_lib
 from lgas_jax._src.camera import camera_pose
 from lgas_jax._src.pipeline.config import SensingConfig
+from lgas_jax._src.pipeline.result import episode_shots
 from lgas_jax._src.robot.detections import Detection
 from lgas_jax._src.robot.frames import Intrinsics
 from lgas_jax._src.robot.noise import SensorNoise, apply_sensor_noise, frame_noise_key
@@ -109,12 +110,7 @@ def record_episode(key, scene, result, cfg: SensingConfig | None = None, *,
     if rec is None or not isinstance(result.prompt, str) or not result.prompt:
         raise RecordingError("record_episode needs an EpisodeResult of run_episode with a text "
                              "prompt (one made from a ready Roi has nothing to ground)")
-    n = int(rec.n_steps)
-    shots = [(scene, np.asarray(result.v0), -1, -1)]
-    for s in range(n):
-        vi = int(rec.step_view[s])
-        shots.append((scene.with_active(rec.step_active[s]), np.asarray(rec.views[vi]), vi,
-                      int(rec.step_removed[s])))
+    shots = episode_shots(scene, result)
     raw = _raw_key(key)
     frames = []
     kept = not rerender and getattr(rec, "frame_depth", None) is not None  # cfg.keep_frames

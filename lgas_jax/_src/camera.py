@@ -100,8 +100,13 @@ def camera_rays(view, cam: CameraConfig):
     """
     view = jnp.asarray(view, jnp.float32)
     rot = look_at_rotation(view)
-    d = pixel_directions(cam) @ rot.T
-    d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    # rot @ (u, v, 1) and the norm as explicit components, not a matmul: XLA:CPU runs the
+    # (H, W, 3) @ (3, 3) product and a norm over a minor axis of 3 slowly (the renderer's rays)
+    u = ((jnp.arange(cam.width, dtype=jnp.float32) - cam.cx) / cam.fx)[None, :]
+    v = ((jnp.arange(cam.height, dtype=jnp.float32) - cam.cy) / cam.fy)[:, None]
+    d = [(u * rot[i, 0] + v * rot[i, 1]) + rot[i, 2] for i in range(3)]
+    norm = jnp.sqrt((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2])
+    d = jnp.stack([di / norm for di in d], -1)
     return jnp.broadcast_to(view[:3], d.shape), d
 
 

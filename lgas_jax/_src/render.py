@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lgas_jax._src import geometry
-from lgas_jax._src.camera import CameraConfig, look_at_rotation
+from lgas_jax._src.camera import CameraConfig, camera_rays, look_at_rotation
 from lgas_jax._src.catalog import BOX, CAPSULE, CYLINDER, SPHERE
 from lgas_jax._src.scene import Scene, quat_to_mat, shelf_boxes
 
@@ -306,19 +306,8 @@ def shade(scene: Scene, seg, normal, dirs):
     return jnp.clip(jnp.round(rgb * 255), 0, 255).astype(jnp.uint8)
 
 
-def _pixel_rays(view, cam: CameraConfig):
-    """camera_rays' unit world directions (H, W, 3), computed component-wise (the same rays up
-    to float rounding; XLA:CPU runs camera_rays' (H, W, 3) @ (3, 3) and norm slowly)."""
-    rot = look_at_rotation(view)
-    u = ((jnp.arange(cam.width, dtype=jnp.float32) - cam.cx) / cam.fx)[None, :]
-    v = ((jnp.arange(cam.height, dtype=jnp.float32) - cam.cy) / cam.fy)[:, None]
-    d = [(u * rot[i, 0] + v * rot[i, 1]) + rot[i, 2] for i in range(3)]
-    norm = jnp.sqrt((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2])
-    return jnp.stack([di / norm for di in d], -1)
-
-
 def _render(scene: Scene, view, cam: CameraConfig, tiled: bool | None = None) -> Render:
-    dirs = _pixel_rays(view, cam)
+    _, dirs = camera_rays(view, cam)
     d = dirs.reshape(-1, 3)
     if tiled is None:
         tiled = jax.default_backend() == "cpu"

@@ -14,15 +14,16 @@ BATCH_SCENES=${BATCH_SCENES:-200}
 TRAIN_TIMEOUT=${TRAIN_TIMEOUT:-400}
 DATA=${DATA:-/tmp/lgas_data}
 RUNS=${RUNS:-/tmp/lgas_runs}
-KINDS=${KINDS:-roi scene}
+KINDS=${KINDS-roi scene}  # KINDS="" generates only
 TRAIN_ARGS=${TRAIN_ARGS:-}
+GENERATE=${GENERATE:-1}  # 0: train on the dataset already in $DATA
 mkdir -p "$OUT" "$RUNS"
 LOG="$OUT/run.log"
 export PYTHONUNBUFFERED=1
 now() { date +%s.%N; }
 python -c "import jax; print('jax', jax.__version__, jax.devices())" 2>&1 | tee -a "$LOG"
 t0=$(now)
-python -m lgas_jax._src.cli generate --samples "$SAMPLES" --shard-size "$SHARD" --out "$DATA" \
+[ "$GENERATE" = 0 ] || python -m lgas_jax._src.cli generate --samples "$SAMPLES" --shard-size "$SHARD" --out "$DATA" \
   --seed 0 --batch-scenes "$BATCH_SCENES" 2>&1 | tr '\r' '\n' | grep -v 'sample/s\]$' \
   | tail -n 5 | tee -a "$LOG"
 echo "generate_seconds $(awk "BEGIN{print $(now) - $t0}")" | tee -a "$LOG"
@@ -42,5 +43,8 @@ for kind in $KINDS; do
   cat "$RUNS/train_$kind.log" >> "$LOG"
   cp "$RUNS/$kind/best.msgpack" "$OUT/${kind}_best.msgpack" 2>>"$LOG"
   cp "$RUNS/$kind/best.json" "$OUT/${kind}_best.json" 2>>"$LOG"
+  # the last epoch checkpoint's metadata: per-epoch validation metrics and wall seconds
+  last=$(ls "$RUNS/$kind"/epoch_*.json 2>/dev/null | tail -n 1)
+  [ -n "$last" ] && cp "$last" "$OUT/${kind}_history.json"
 done
 tail -n 60 "$LOG"

@@ -14,6 +14,7 @@ import glob
 import math
 import os
 import re
+import time
 
 import jax
 import jax.numpy as jnp
@@ -300,6 +301,7 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         save_best()  # heals a best.* pair torn by a kill between its two writes
     shuffle_key = jax.random.fold_in(key, 1)
     steps = len(train) // cfg.batch
+    t_start = time.perf_counter()  # wall seconds of this process's training, compile included
     bar = tqdm(total=cfg.epochs, initial=min(st["epoch"], cfg.epochs), unit="epoch",
                desc=f"train {kind}", disable=not progress)
     while st["epoch"] < cfg.epochs and not st["stopped_early"]:
@@ -317,6 +319,7 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
         val_m = regression_metrics(pred, getattr(val, TARGETS[kind]), mean_target)
         st["epoch"] = epoch + 1
         st["history"].append({"epoch": epoch + 1, "val": val_m,
+                              "wall_s": time.perf_counter() - t_start,
                               "train_rmse_points": 100 * float(np.sqrt(np.mean(
                                   np.asarray(jax.device_get(losses)))))})
         if st["best_val_rmse"] is None or val_m["rmse_points"] < st["best_val_rmse"]:

@@ -41,6 +41,17 @@ def timeit(fn, repeats: int = 7, warmup: int = 1, min_time: float = 0.0) -> dict
                 max_s=max(times), repeats=len(times))
 
 
+def copy_bandwidth(nbytes: int = 1 << 29, repeats: int = 7) -> dict:
+    """The device's measured memory ceiling: ``x + 1`` over ``nbytes`` of float32 (each byte
+    read once and written once), in GB/s -- the floor the bandwidth-bound kernels are held to."""
+    import jax.numpy as jnp
+
+    x = jnp.zeros(nbytes // 4, jnp.float32)
+    add = jax.jit(lambda a: a + 1)
+    t = timeit(lambda: block(add(x)), repeats)
+    return dict(bytes=nbytes, median_s=t["median_s"], GBps=2 * nbytes / t["median_s"] / 1e9)
+
+
 def parser(name: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=f"benchmark: {name}")
     plat = jax.devices()[0].platform

@@ -127,15 +127,22 @@ def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *
     zero_is_free: static, what a depth of 0 means (see ``integrate``)."""
     voxel = state.voxel
     height, width = depth.shape
-    centers = _centers_from_origin(state.origin, state.grid)
-    # the same arithmetic as camera.project, with the rotation given instead of derived
-    pc = (centers - position) @ rotation
-    z = pc[..., 2]
+    nx, ny, nz = state.labels.shape[-3:]
+    rotation = jnp.asarray(rotation, jnp.float32)
+    # Voxel centre minus camera, one 1-D axis each, broadcast to (X, Y, Z) below: written out
+    # per component (not centres @ rotation) so that XLA fuses projection, depth gather and
+    # label update into one pass over the grid instead of a K=3 matrix product beside it.
+    rel = [(state.origin[a] + (jnp.arange(n, dtype=jnp.float32) + 0.5) * voxel
+            - position[a]).reshape(shape)
+         for a, (n, shape) in enumerate(zip((nx, ny, nz),
+                                            ((nx, 1, 1), (1, ny, 1), (1, 1, nz))))]
+    pcx, pcy, z = (rel[0] * rotation[0, c] + rel[1] * rotation[1, c] + rel[2] * rotation[2, c]
+                   for c in range(3))
     zs = jnp.where(z > 1e-6, z, 1e-6)
-    u, v = fx * pc[..., 0] / zs + cx, fy * pc[..., 1] / zs + cy
+    u, v = fx * pcx / zs + cx, fy * pcy / zs + cy
     ui, vi = jnp.round(u).astype(jnp.int32), jnp.round(v).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
-    d = depth[jnp.clip(vi, 0, height - 1), jnp.clip(ui, 0, width - 1)]
+    d = depth.reshape(-1)[jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)]
     if not zero_is_free:  # an invalid pixel says nothing about the voxels behind it
         in_img = in_img & (d > 0)
     d = jnp.where(d > 0, d, jnp.inf)

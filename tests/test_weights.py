@@ -1,4 +1,6 @@
 """The shipped weights on fresh held-out scenes generated here (never seen in training)."""
+# 60 fresh samples: the shipped nets measure 4.79 (roi) and 3.07 (scene) RMSE points here on CPU;
+# the bounds leave room for the sampling noise of 60 samples.
 
 import jax
 import numpy as np
@@ -11,7 +13,7 @@ from lgas_jax._src.training import regression_metrics
 
 def test_shipped_scorers_predict_held_out_coverage():
     s = make_samples(jax.random.PRNGKey(4242), 60, batch_scenes=6)
-    for kind, target, rmse_max in (("roi", s.coverage, 7.5), ("scene", s.scene_coverage, 5.0)):
+    for kind, target, rmse_max in (("roi", s.coverage, 6.0), ("scene", s.scene_coverage, 5.0)):
         net, variables = load_scorenet(kind)
         preds = []
         for i in range(0, len(s), 20):

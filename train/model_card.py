@@ -1,15 +1,23 @@
 """Write lgas_jax/weights/MODEL_CARD.md from the shipped checkpoints' metadata and the dataset
-manifest of the run that made them.  python train/model_card.py RUN_DIR  (e.g. results/gpu_run_2)
+manifests of the runs that made them.
+
+    python train/model_card.py --roi results/gpu_run_4 --scene results/gpu_run_2 [--note TEXT]
+
+Each run folder holds the dataset's ``manifest.json`` and the run's ``run.log`` (the output of
+``train/gpu_run.sh``, whose first ``NVIDIA ...`` line names the GPU).
 """
 
 from __future__ import annotations
 
+import argparse
+import hashlib
 import json
 import os
 import re
-import sys
 
 WEIGHTS = os.path.join(os.path.dirname(__file__), "..", "lgas_jax", "weights")
+FILES = {"roi": ("roi_scorenet.json", "ROI-ScoreNet", "ROI coverage after the view"),
+         "scene": ("scorenet.json", "ScoreNet", "whole-interior coverage")}
 
 
 def _row(name, d, target):
@@ -19,53 +27,70 @@ def _row(name, d, target):
             f" | {d['epoch']} of {d['epochs_run']} |")
 
 
-def main(run_dir: str, extra: str = "") -> str:
-    m = json.load(open(os.path.join(run_dir, "manifest.json")))
+def _data_section(run_dir: str, meta: dict) -> str:
+    path = os.path.join(run_dir, "manifest.json")
+    m = json.load(open(path))
+    checksum = hashlib.sha256(open(path, "rb").read()).hexdigest()  # as samples.manifest_checksum
     log = open(os.path.join(run_dir, "run.log")).read()
     gen = re.search(r"generate_seconds ([0-9.]+)", log)
-    r = json.load(open(os.path.join(WEIGHTS, "roi_scorenet.json")))
-    s = json.load(open(os.path.join(WEIGHTS, "scorenet.json")))
+    readme = os.path.join(run_dir, "README.md")
+    notes = log + (open(readme).read() if os.path.exists(readme) else "")
+    gpu = re.search(r"(NVIDIA [A-Z][^,\n:]*?)(?:,|:| in | jax|\n)", notes)
     c = m["config"]
+    if checksum != meta["data_checksum"]:
+        raise SystemExit(f"{run_dir}/manifest.json is not the dataset the weights were trained on")
+    return f"""`lgas generate --samples {m['n_samples']} --shard-size {m['shard_size']} --seed {m['seed']}` (in
+`train/gpu_run.sh`) on one {gpu.group(1) if gpu else 'NVIDIA GPU'}: {m['n_samples']} samples from
+{m['n_samples'] // (c['situations'] * c['views_per_situation'])} random scenes ({c['situations']} situations x {c['views_per_situation']} views each), split by scene
+0.8/0.1/0.1 -> {m['counts']}. Data checksum `{checksum}`; `lgas generate` took
+{float(gen.group(1)) if gen else float('nan'):.1f} s for all of it, compile and shard writing included. Log: `{run_dir}/`."""
+
+
+def main(runs: dict, note: str = "") -> str:
+    meta = {k: json.load(open(os.path.join(WEIGHTS, FILES[k][0]))) for k in FILES}
+    c = json.load(open(os.path.join(runs["roi"], "manifest.json")))["config"]
+    data = "\n\n".join(f"**{FILES[k][1]}** (`{FILES[k][0][:-5]}.*`): {_data_section(runs[k], meta[k])}"
+                       for k in FILES)
+    training = "\n".join(f"- {FILES[k][1]}: `{meta[k]['command']}`" for k in FILES)
     card = f"""# Shipped scorer weights
 
 `roi_scorenet.*` (ROI-ScoreNet, paper §III-C) and `scorenet.*` (the predecessor's whole-scene
 ScoreNet, used by the S-* baselines). Load with `lgas_jax.load_scorenet("roi" | "scene")`. Each
 `.json` holds the architecture (`net_config`), the training config, the data manifest checksum,
 the metrics and the command; its `sha256` field checks the `.msgpack` (flax msgpack state dict).
-Run logs: `{run_dir}/`.
 
 ## Data
 
-`lgas generate --samples {m['n_samples']} --shard-size {m['shard_size']} --seed {m['seed']}` (in
-`train/gpu_run.sh`) on one NVIDIA H200, jax 0.11.2: {m['n_samples']} samples from
-{m['n_samples'] // (c['situations'] * c['views_per_situation'])} random scenes ({c['situations']} situations x {c['views_per_situation']} views each), split by scene
-0.8/0.1/0.1 -> {m['counts']}. Per situation: ROI from a random (anchor, direction) with a
+{data}
+
+Both datasets use the same sampler: per situation, ROI from a random (anchor, direction) with a
 non-empty ROI; S^t after v0 plus 0-{c['max_history']} feasible views with 0-{c['max_removed']} objects removed and
 restored; candidate views from the feasible sampler (half with the look-at point in the ROI box).
 Camera {c['width']}x{c['height']}, hfov {c['hfov_deg']:.2f} deg; voxels {c['voxel']} m over {c['grid_extent']} m.
-Data checksum `{r['data_checksum']}`. `lgas generate` took {float(gen.group(1)) if gen else float('nan'):.1f} s for all of it,
-compile and shard writing included.
 
 ## Training
 
-`{r['command']}` (ROI-ScoreNet) and `{s['command']}` (ScoreNet): Adam, MSE, keyed shuffling,
-validation every epoch, best-validation checkpoint, early stop. Both trained side by side on the
-H200 (times in run.log).
+{training}
+
+MSE, keyed shuffling, validation every epoch, best-validation checkpoint, early stop
+(`--schedule cosine --weight-decay W`: cosine decay of the learning rate to 1/100 over
+`--epochs`, AdamW; otherwise Adam at a constant rate).
 
 ## Held-out metrics (test split: scenes never seen in training)
 
 | net | target | test RMSE (points) | test MAE | test Spearman | predict-the-mean RMSE | val RMSE | best epoch |
 | --- | --- | --- | --- | --- | --- | --- | --- |
-{_row('ROI-ScoreNet', r, 'ROI coverage after the view')}
-{_row('ScoreNet', s, 'whole-interior coverage')}
+{_row(FILES['roi'][1], meta['roi'], FILES['roi'][2])}
+{_row(FILES['scene'][1], meta['scene'], FILES['scene'][2])}
 
 Targets of the issue: ROI-ScoreNet RMSE <= 5 points and Spearman >= 0.85; ScoreNet <= 5 points.
-{extra}
+{note}
+
 Architecture: 3 x (Conv3d k4 -> ReLU -> BatchNorm -> MaxPool 2) with 16/32/64 channels, a 1x1x1
 conv to 16 channels and Dense 512 (the trunk, once per planning step); pose MLP 9 -> 64 -> 256 ->
 512; head 1024 -> 256 -> 64 -> 1 with sigmoid. Inputs: one-hot (unknown, free, occupied) voxel
 labels plus the ROI mask (ROI-ScoreNet: 4 channels; ScoreNet: 3); views relative to the grid
-centre. 2,146,113 parameters, {r['bytes'] / 1e6:.2f} MB per file.
+centre. 2,146,113 parameters, {meta['roi']['bytes'] / 1e6:.2f} MB per file.
 """
     path = os.path.join(WEIGHTS, "MODEL_CARD.md")
     with open(path, "w") as f:
@@ -74,4 +99,9 @@ centre. 2,146,113 parameters, {r['bytes'] / 1e6:.2f} MB per file.
 
 
 if __name__ == "__main__":
-    print(main(sys.argv[1], " ".join(sys.argv[2:])))
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--roi", required=True, help="run folder of the shipped ROI-ScoreNet")
+    p.add_argument("--scene", required=True, help="run folder of the shipped ScoreNet")
+    p.add_argument("--note", default="", help="a paragraph after the metrics table")
+    a = p.parse_args()
+    print(main({"roi": a.roi, "scene": a.scene}, a.note))

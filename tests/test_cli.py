@@ -132,6 +132,9 @@ def test_bench_table_of_committed_results(capsys):
     text = capsys.readouterr().out
     assert "| render_cpu | render" in text and "mj_multiRay" in text
     assert "| gmm_cpu | GMM refit" in text and "sklearn" in text
+    # a result named with a size after the platform is still read as its benchmark
+    assert "| observe_gpu_1024 | integrate, 1024 scenes vmapped" in text
+    assert "previous XLA form" in text and "bytes-moved floor" in text
 
 
 def test_bench_runs_a_script(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import glob
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -172,9 +173,14 @@ def _rows_observe(d):
     yield _row(f"integrate one {d.get('image', '')} depth", d.get("ours_voxels_per_s"),
                d.get("numpy_voxels_per_s"), d.get("speedup_vs_numpy"),
                _g(d, "ours", "first_call_s"), "voxels/s", "NumPy")
-    yield _row(f"integrate, {_g(d, 'ours_batched', 'batch')} scenes vmapped",
-               d.get("ours_batched_voxels_per_s"), first=_g(d, "ours_batched", "first_call_s"),
-               unit="voxels/s")
+    b = _g(d, "ours_batched", "batch")
+    yield _row(f"integrate, {b} scenes vmapped", d.get("ours_batched_voxels_per_s"),
+               d.get("previous_batched_voxels_per_s"), d.get("speedup_vs_previous_batched"),
+               _g(d, "ours_batched", "first_call_s"), "voxels/s", "previous XLA form")
+    if d.get("floor_s"):
+        yield _row(f"integrate, {b} scenes: bytes-moved floor / time", _ms(d["floor_s"]),
+                   _ms(_g(d, "ours_batched", "median_s")), d.get("batched_fraction_of_floor"),
+                   unit="ms", ref_name=f"ours, at {_g(d, 'copy_bandwidth', 'GBps'):.0f} GB/s copy")
     yield _row("observe = render + integrate", _ms(_g(d, "observe_render_plus", "median_s")),
                first=_g(d, "observe_render_plus", "first_call_s"), unit="ms")
 
@@ -313,7 +319,8 @@ def table(files: dict) -> str:
             lines.append(f"| {name} | unreadable: {type(e).__name__} | | | | | |")
             continue
         try:
-            rows = list(_SUMMARIZERS.get(_base(name), _rows_generic)(d)) or list(
+            kind = d.get("benchmark") if d.get("benchmark") in _SUMMARIZERS else _base(name)
+            rows = list(_SUMMARIZERS.get(kind, _rows_generic)(d)) or list(
                 _rows_generic(d))
         except (TypeError, KeyError, ZeroDivisionError, AttributeError):
             rows = list(_rows_generic(d))  # a changed format still shows its numbers
@@ -334,11 +341,10 @@ def _json_files(d: str) -> dict:
 
 
 def _base(stem: str) -> str:
-    """'render_gpu' -> 'render': the committed results carry the platform in the name."""
-    for suffix in ("_cpu", "_gpu"):
-        if stem.endswith(suffix):
-            return stem[: -len(suffix)]
-    return stem
+    """'render_gpu' -> 'render', 'observe_gpu_1024' -> 'observe': the committed results carry
+    the platform, and sometimes a size, after the name."""
+    m = re.fullmatch(r"(.+?)_(?:cpu|gpu)(?:_.*)?", stem)
+    return m.group(1) if m else stem
 
 
 def cmd_bench(args) -> int:

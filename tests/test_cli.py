@@ -15,8 +15,10 @@ from lgas_jax._src.cli import main
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _lgas(*args, cwd=None, timeout=600):
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
+def _lgas(*args, cwd=None, timeout=600, **env_vars):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", **env_vars)
+    if "LGAS_COMPILE_CACHE" in env_vars:  # an inherited JAX setting would override the test's
+        env.pop("JAX_COMPILATION_CACHE_DIR", None)
     return subprocess.run([sys.executable, "-m", "lgas_jax._src.cli", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=timeout, env=env)
 
@@ -125,6 +127,39 @@ def test_every_command_explains_itself(capsys):
             assert "--seed" in text and "--devices" in text, cmd
     assert main([]) == 2
     assert "demo" in capsys.readouterr().out
+
+
+def test_compile_cache_is_kept_between_runs_and_can_be_turned_off(tmp_path):
+    cache = tmp_path / "xla"
+    p = _lgas("render", "--out", str(tmp_path / "a"), LGAS_COMPILE_CACHE=str(cache))
+    assert p.returncode == 0, p.stderr
+    first = {f.name for f in cache.iterdir()}
+    assert any(n.startswith("jit__render") for n in first), first
+    p = _lgas("render", "--out", str(tmp_path / "b"), LGAS_COMPILE_CACHE=str(cache))
+    assert p.returncode == 0, p.stderr
+    assert {f.name for f in cache.iterdir()} == first  # loaded, nothing compiled anew
+    assert _png(tmp_path / "a" / "overview.png").tobytes() == _png(
+        tmp_path / "b" / "overview.png").tobytes()
+    off = tmp_path / "off"
+    p = _lgas("render", "--out", str(tmp_path / "c"), LGAS_COMPILE_CACHE="off",
+              XDG_CACHE_HOME=str(off))
+    assert p.returncode == 0, p.stderr
+    assert not (off / "lgas_jax").exists()  # (matplotlib keeps its font cache there too)
+
+
+def test_compile_cache_dir_resolution(monkeypatch, tmp_path):
+    from lgas_jax._src.cli import compile_cache_dir
+
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    monkeypatch.delenv("LGAS_COMPILE_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert compile_cache_dir() == os.path.join(str(tmp_path), "lgas_jax", "xla")
+    monkeypatch.setenv("LGAS_COMPILE_CACHE", "off")
+    assert compile_cache_dir() is None
+    monkeypatch.setenv("LGAS_COMPILE_CACHE", str(tmp_path / "mine"))
+    assert compile_cache_dir() == str(tmp_path / "mine")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/somewhere")
+    assert compile_cache_dir() == "/somewhere"  # JAX's own setting wins
 
 
 def test_bench_table_of_committed_results(capsys):

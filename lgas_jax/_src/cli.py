@@ -6,6 +6,12 @@ many accelerators a batched job may use, ``--no-progress`` no progress bars. A u
 argument, bad prompt, missing dataset) exits with code 2 and ONE line on stderr, no traceback
 (``LGAS_DEBUG=1`` re-raises it for a developer). Arguments are checked before any compile, so
 a mistake costs seconds, not a minute.
+
+Compiled programs are kept in JAX's persistent compilation cache, so the second run of a command
+loads what the first compiled (the full evaluation compiles for about 95 s on a GPU, 65 s on 2
+CPU cores): ``LGAS_COMPILE_CACHE`` names the folder (default ``$XDG_CACHE_HOME/lgas_jax/xla``,
+i.e. ``~/.cache/lgas_jax/xla``), ``LGAS_COMPILE_CACHE=off`` turns it off, and a
+``JAX_COMPILATION_CACHE_DIR`` that is already set wins.
 """
 
 from __future__ import annotations
@@ -284,6 +290,28 @@ COMMANDS = {"demo": cmd_demo, "render": cmd_render, "generate": cmd_generate,
             "train": cmd_train, "evaluate": cmd_evaluate, "bench": cmd_bench}
 
 
+def compile_cache_dir() -> str | None:
+    """The persistent compilation cache folder the CLI uses, or None (see the module doc)."""
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return os.environ["JAX_COMPILATION_CACHE_DIR"]  # JAX reads it itself
+    setting = os.environ.get("LGAS_COMPILE_CACHE", "")
+    if setting.lower() in ("off", "0", "none", "false"):
+        return None
+    if setting:
+        return os.path.abspath(os.path.expanduser(setting))
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "lgas_jax", "xla")
+
+
+def _enable_compile_cache() -> None:
+    path = compile_cache_dir()
+    if path is None or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", path)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = None
@@ -292,6 +320,7 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help()
             return 2
+        _enable_compile_cache()
         return COMMANDS[args.command](args)
     except UsageError as e:
         print(str(e), file=sys.stderr)

@@ -232,7 +232,9 @@ def test_vb_removal_beats_random_removal_on_a_blocker_scene(episodes):
 
     vb = run(POLICIES.index("VB"), 0)
     assert int(vb.step_removed[0]) == -1 and int(vb.step_removed[1]) == blocker  # first pick
-    rb = [run(POLICIES.index("RB"), seed) for seed in range(6)]
+    # 12 seeds: random picks from the same few candidates, so that some avoid the blocker
+    # whatever float-level change moves the planned viewpoints (6 seeds all hit it once)
+    rb = [run(POLICIES.index("RB"), seed) for seed in range(12)]
     # same key, same first viewpoint: the plan does not depend on the removal policy
     np.testing.assert_array_equal(vb.views[0], rb[0].views[0])
     after_one = lambda r: float(r.step_coverage[1])  # noqa: E731

@@ -118,7 +118,8 @@ def test_resume_equals_uninterrupted(tmp_path):
     assert leaves_equal(raw_a, raw_b)
     ha = json.loads((tmp_path / "a" / "epoch_0003.json").read_text())["history"]
     hb = json.loads((tmp_path / "b" / "epoch_0003.json").read_text())["history"]
-    assert ha == hb
+    untimed = lambda h: [{k: v for k, v in e.items() if k != "wall_s"} for e in h]  # noqa: E731
+    assert untimed(ha) == untimed(hb) and all(e["wall_s"] > 0 for e in ha + hb)
     with pytest.raises(ckpt.CheckpointError, match="train_config"):
         T.fit(train, val, tmp_path / "b", "roi", CFG, cfg2.replace(lr=1e-2), progress=False)
     with pytest.raises(ckpt.CheckpointError, match="already holds"):

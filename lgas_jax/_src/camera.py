@@ -84,11 +84,15 @@ def camera_pose(view):
     return jnp.concatenate([top, bottom], -2)
 
 
+def _pixel_xy(cam: CameraConfig):
+    """Camera-frame x of each column (W,) and y of each row (H,) at z = 1 (pixel centres)."""
+    return ((jnp.arange(cam.width, dtype=jnp.float32) - cam.cx) / cam.fx,
+            (jnp.arange(cam.height, dtype=jnp.float32) - cam.cy) / cam.fy)
+
+
 def pixel_directions(cam: CameraConfig):
     """(H, W, 3) unnormalized camera-frame directions (x, y, 1) through pixel centres."""
-    u = (jnp.arange(cam.width, dtype=jnp.float32) - cam.cx) / cam.fx
-    v = (jnp.arange(cam.height, dtype=jnp.float32) - cam.cy) / cam.fy
-    uu, vv = jnp.meshgrid(u, v)
+    uu, vv = jnp.meshgrid(*_pixel_xy(cam))
     return jnp.stack([uu, vv, jnp.ones_like(uu)], -1)
 
 
@@ -102,8 +106,8 @@ def camera_rays(view, cam: CameraConfig):
     rot = look_at_rotation(view)
     # rot @ (u, v, 1) and the norm as explicit components, not a matmul: XLA:CPU runs the
     # (H, W, 3) @ (3, 3) product and a norm over a minor axis of 3 slowly (the renderer's rays)
-    u = ((jnp.arange(cam.width, dtype=jnp.float32) - cam.cx) / cam.fx)[None, :]
-    v = ((jnp.arange(cam.height, dtype=jnp.float32) - cam.cy) / cam.fy)[:, None]
+    u, v = _pixel_xy(cam)
+    u, v = u[None, :], v[:, None]
     d = [(u * rot[i, 0] + v * rot[i, 1]) + rot[i, 2] for i in range(3)]
     norm = jnp.sqrt((d[0] * d[0] + d[1] * d[1]) + d[2] * d[2])
     d = jnp.stack([di / norm for di in d], -1)

@@ -305,7 +305,7 @@ def compile_cache_dir() -> str | None:
 
 def _enable_compile_cache() -> None:
     path = compile_cache_dir()
-    if path is None or os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+    if path is None:
         return
     import jax
 

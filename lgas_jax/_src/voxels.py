@@ -66,10 +66,14 @@ def grid_origin(scene, grid: GridConfig):
     return jnp.stack([lo[0], yc - grid.extent[1] / 2, lo[2]])
 
 
+def _axis_centers(origin, grid: GridConfig):
+    """World coordinate of the voxel centres along each grid axis: [(X,), (Y,), (Z,)]."""
+    return [origin[a] + (jnp.arange(n, dtype=jnp.float32) + 0.5) * grid.voxel
+            for a, n in enumerate(grid.shape)]
+
+
 def _centers_from_origin(origin, grid: GridConfig):
-    idx = [jnp.arange(n, dtype=jnp.float32) for n in grid.shape]
-    ii, jj, kk = jnp.meshgrid(*idx, indexing="ij")
-    return origin + (jnp.stack([ii, jj, kk], -1) + 0.5) * grid.voxel
+    return jnp.stack(jnp.meshgrid(*_axis_centers(origin, grid), indexing="ij"), -1)
 
 
 def voxel_centers(scene, grid: GridConfig | None = None):
@@ -127,16 +131,13 @@ def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *
     zero_is_free: static, what a depth of 0 means (see ``integrate``)."""
     voxel = state.voxel
     height, width = depth.shape
-    nx, ny, nz = state.labels.shape[-3:]
     rotation = jnp.asarray(rotation, jnp.float32)
     # Voxel centre minus camera, one 1-D axis each, broadcast to (X, Y, Z) below: written out
     # per component (not centres @ rotation) so that XLA fuses projection, depth gather and
     # label update into one pass over the grid instead of a K=3 matrix product beside it.
-    rel = [(state.origin[a] + (jnp.arange(n, dtype=jnp.float32) + 0.5) * voxel
-            - position[a]).reshape(shape)
-         for a, (n, shape) in enumerate(zip((nx, ny, nz),
-                                            ((nx, 1, 1), (1, ny, 1), (1, 1, nz))))]
-    pcx, pcy, z = (rel[0] * rotation[0, c] + rel[1] * rotation[1, c] + rel[2] * rotation[2, c]
+    x, y, z = (c - position[a] for a, c in enumerate(_axis_centers(state.origin, state.grid)))
+    x, y, z = x[:, None, None], y[None, :, None], z[None, None, :]
+    pcx, pcy, z = (x * rotation[0, c] + y * rotation[1, c] + z * rotation[2, c]
                    for c in range(3))
     zs = jnp.where(z > 1e-6, z, 1e-6)
     u, v = fx * pcx / zs + cx, fy * pcy / zs + cy

@@ -115,13 +115,10 @@ def record_episode(key, scene, result, cfg: SensingConfig | None = None, *,
     frames = []
     kept = not rerender and getattr(rec, "frame_depth", None) is not None  # cfg.keep_frames
     for i, (sc, view, _, _) in enumerate(shots):
-        if kept:
-            depth, seg = np.asarray(rec.frame_depth[i]), np.asarray(rec.frame_seg[i])
-            frames.append(render_lib.Render(depth=depth, seg=seg, rgb=np.asarray(
-                render_lib.render_jit(sc, jnp.asarray(view, jnp.float32), cfg.cam).rgb)))
-            continue
         r = render_lib.render_jit(sc, jnp.asarray(view, jnp.float32), cfg.cam)
-        if cfg.sensor_noise is not None:  # the episode's own draw for frame i
+        if kept:  # what the episode integrated; only the colour image is re-rendered
+            r = r.replace(depth=rec.frame_depth[i], seg=rec.frame_seg[i])
+        elif cfg.sensor_noise is not None:  # the episode's own draw for frame i
             r = apply_sensor_noise(frame_noise_key(raw, i), r, cfg.sensor_noise)
         frames.append(jax.tree_util.tree_map(np.asarray, r))
     active = np.asarray(scene.active, bool)

@@ -256,6 +256,21 @@ _COMPILED: dict = {}
 EPISODE_AXES = (0, 0, 0, 0, None, None)
 
 
+def _signature(batched, scorer, cfg, args, mesh):
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    return (batched, scorer, cfg, tree, mesh,
+            tuple((x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves))
+
+
+def _lower(batched, scorer, cfg, args, mesh):
+    if mesh is None:
+        return _JITS[batched].lower(*args, scorer=scorer, cfg=cfg)
+    from lgas_jax._src import distributed
+
+    return distributed.sharded_vmap(sensing_episode, mesh, EPISODE_AXES, scorer=scorer,
+                                    cfg=cfg).lower(*args)
+
+
 def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, mesh=None):
     """(executable, compile seconds) of the (batched) core for these argument shapes.
 
@@ -263,21 +278,50 @@ def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, me
     seconds are 0.0 on a cache hit. mesh: a device mesh (distributed.make_mesh) splits a
     batched call's scenes over its devices (args placed with distributed.place).
     """
-    leaves, tree = jax.tree_util.tree_flatten(args)
-    sig = (batched, scorer, cfg, tree, mesh,
-           tuple((x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves))
+    sig = _signature(batched, scorer, cfg, args, mesh)
     if sig in _COMPILED:
         return _COMPILED[sig], 0.0
     t0 = time.perf_counter()
-    if mesh is None:
-        exe = _JITS[batched].lower(*args, scorer=scorer, cfg=cfg).compile()
-    else:
-        from lgas_jax._src import distributed
-
-        exe = distributed.sharded_vmap(sensing_episode, mesh, EPISODE_AXES, scorer=scorer,
-                                       cfg=cfg).lower(*args).compile()
+    exe = _lower(batched, scorer, cfg, args, mesh).compile()
     _COMPILED[sig] = exe
     return exe, time.perf_counter() - t0
+
+
+def precompile_episodes(jobs, workers: int | None = None) -> list[float]:
+    """Compile several episode programs at once: jobs = [(batched, scorer, cfg, args, mesh)].
+
+    Tracing and lowering run here one after the other (Python); each XLA compilation, which
+    releases the GIL, starts in a worker thread as soon as its program is lowered (workers:
+    default one per job, at most os.cpu_count()). The executables land in the cache that
+    ``compiled_episode`` reads. Returns each job's seconds (its lowering + its own compile;
+    0.0 for a program already compiled or repeated in ``jobs``); their sum exceeds the wall.
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    seconds, futures, seen = [0.0] * len(jobs), [], set()
+
+    def build(lowered):
+        t0 = time.perf_counter()
+        return lowered.compile(), time.perf_counter() - t0
+
+    n_new = len({_signature(*job) for job in jobs} - set(_COMPILED))
+    if n_new == 0:
+        return seconds
+    with ThreadPoolExecutor(max_workers=workers or min(n_new, os.cpu_count() or 1)) as pool:
+        for i, job in enumerate(jobs):
+            sig = _signature(*job)
+            if sig in _COMPILED or sig in seen:
+                continue
+            seen.add(sig)
+            t0 = time.perf_counter()
+            lowered = _lower(*job)
+            futures.append((i, sig, time.perf_counter() - t0, pool.submit(build, lowered)))
+        for i, sig, lower_s, fut in futures:
+            exe, compile_s = fut.result()
+            _COMPILED[sig] = exe
+            seconds[i] = lower_s + compile_s
+    return seconds
 
 
 def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):

@@ -30,7 +30,7 @@ from lgas_jax._src.pipeline import methods as methods_lib
 from lgas_jax._src.pipeline import report
 from lgas_jax._src.pipeline.config import CHEAP_MPC, SensingConfig
 from lgas_jax._src.pipeline.episode import (EPISODE_AXES, compiled_episode, episode_args,
-                                            ground_prompt)
+                                            ground_prompt, precompile_episodes)
 from lgas_jax._src.pipeline.result import result_from_record
 from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.scene import SceneConfig, sample_scenes
@@ -101,27 +101,52 @@ def _take(tree, idx):
     return jax.tree_util.tree_map(lambda x: x[idx], tree)
 
 
-def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size, timing,
-                robot, bar, mesh=None):
+def _method_inputs(method, tasks, cfg, nets, allow_untrained):
     scorer, variables = methods_lib.resolve_scorer(method, nets, cfg.grid, allow_untrained)
     boxes = jnp.stack([t.roi.box for t in tasks])
     masks = jnp.stack([jnp.asarray(t.roi.mask) for t in tasks])
+    return scorer, variables, boxes, masks
+
+
+def _chunk_step(batch_size, timing, mesh) -> int:
+    step = batch_size if timing == "batched" else 1
+    return step * mesh.size if mesh is not None else step  # batch_size scenes per device
+
+
+def _chunk_args(a, step, n, timing, keys, scenes, boxes, masks, variables, policy, mesh):
+    """The core's arguments for the chunk of scenes starting at ``a``."""
+    if timing == "batched":  # pad the last chunk with its last scene: one compile
+        idx = jnp.asarray(np.minimum(np.arange(a, a + step), n - 1))
+        args = episode_args(keys[idx], _take(scenes, idx), boxes[idx], masks[idx], variables,
+                            policy)
+    else:
+        args = episode_args(keys[a], _take(scenes, a), boxes[a], masks[a], variables, policy)
+    return distributed.place(args, mesh, EPISODE_AXES) if mesh is not None else args
+
+
+def _precompile(chosen, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size, timing,
+                mesh, workers) -> dict:
+    """Compile every method's episode program at once (precompile_episodes) -> seconds each."""
+    step, jobs = _chunk_step(batch_size, timing, mesh), []
+    for m in chosen:
+        scorer, variables, boxes, masks = _method_inputs(m, tasks, cfg, nets, allow_untrained)
+        args = _chunk_args(0, step, len(tasks), timing, keys, scenes, boxes, masks, variables,
+                           m.policy, mesh)
+        jobs.append((timing == "batched", scorer, cfg, args, mesh))
+    seconds = precompile_episodes(jobs, workers)
+    return {m.name: s for m, s in zip(chosen, seconds)}
+
+
+def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size, timing,
+                robot, bar, mesh=None):
+    scorer, variables, boxes, masks = _method_inputs(method, tasks, cfg, nets, allow_untrained)
     n, out, compile_s = len(tasks), [], 0.0
     v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
-    step = batch_size if timing == "batched" else 1
-    if mesh is not None:
-        step *= mesh.size  # batch_size scenes per device
+    step = _chunk_step(batch_size, timing, mesh)
     for a in range(0, n, step):
         real = min(step, n - a)
-        if timing == "batched":  # pad the last chunk with its last scene: one compile
-            idx = jnp.asarray(np.minimum(np.arange(a, a + step), n - 1))
-            args = episode_args(keys[idx], _take(scenes, idx), boxes[idx], masks[idx],
-                                variables, method.policy)
-        else:
-            args = episode_args(keys[a], _take(scenes, a), boxes[a], masks[a], variables,
-                                method.policy)
-        if mesh is not None:
-            args = distributed.place(args, mesh, EPISODE_AXES)
+        args = _chunk_args(a, step, n, timing, keys, scenes, boxes, masks, variables,
+                           method.policy, mesh)
         exe, cs = compiled_episode(timing == "batched", scorer, cfg, args, mesh)
         compile_s += cs
         t0 = time.perf_counter()
@@ -143,15 +168,17 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
              scene_cfg: SceneConfig | None = None, nets: dict | None = None,
              allow_untrained: bool = False, batch_size: int = 10, timing: str = "batched",
              robot: RobotTimeModel = ROBOT, progress: bool = True,
-             backend: str = "auto", devices: int | None = None, mesh=None) -> EvalResult:
+             backend: str = "auto", devices: int | None = None, mesh=None,
+             compile_workers: int | None = None) -> EvalResult:
     """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
 
     key: PRNG key (same key, same table up to timings); methods: registry names (default all);
     cfg: SensingConfig; nets / allow_untrained: as in ``run_episode`` (default: the shipped
     weights via ``load_scorenet``); batch_size: scenes per vmapped call; timing: "batched" or
     "episode" (see the module doc); progress: tqdm bars; devices / mesh: split each batched
-    call's scenes over a device mesh (batch_size scenes per device; "batched" timing only).
-    The table equals the 1-device table with the same batch_size, timings aside.
+    call's scenes over a device mesh (batch_size scenes per device; "batched" timing only);
+    compile_workers: threads that compile the methods' programs before the first episode
+    (default: one per program up to the CPU count; 1 = one after the other). The table equals the 1-device table with the same batch_size, timings aside.
     """
     mesh = distributed.resolve_mesh(devices, mesh)
     if mesh is not None and timing == "episode":
@@ -174,7 +201,17 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     scenes = sample_scenes(k_scene, scene_cfg, int(n_scenes))
     tasks = make_tasks(k_prompt, scenes, int(n_scenes), cfg.grid, backend)
     keys = jax.random.split(k_ep, int(n_scenes))
-    episodes, compile_s = [], {}
+    if compile_workers is not None and (not isinstance(compile_workers, (int, np.integer))
+                                        or compile_workers < 1):
+        raise ValueError(f"compile_workers must be a positive integer, got {compile_workers!r}")
+    if progress:
+        print(f"compiling the episode programs of {len(chosen)} methods ...", file=sys.stderr,
+              flush=True)
+    t0 = time.perf_counter()
+    compile_s = _precompile(chosen, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size,
+                            timing, mesh, compile_workers)
+    compile_wall = time.perf_counter() - t0
+    episodes = []
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -182,9 +219,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     for m in chosen:
         if bar is not None:
             bar.set_postfix(method=m.name)
-        rows, compile_s[m.name] = _run_method(m, scenes, tasks, keys, cfg, nets,
-                                              allow_untrained, batch_size, timing, robot, bar,
-                                              mesh)
+        rows, late = _run_method(m, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size,
+                                 timing, robot, bar, mesh)
+        compile_s[m.name] += late  # only a chunk shape the precompile did not see
         episodes += rows
     if bar is not None:
         bar.close()
@@ -193,7 +230,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                     batch_size=batch_size, timing=timing, sensing=cfg.to_dict(),
                     robot=robot.to_dict(), untrained_nets=untrained,
                     prompt_mismatch=int(sum(not t.prompt_ok for t in tasks)),
-                    device=jax.devices()[0].platform, jax=jax.__version__)
+                    device=jax.devices()[0].platform, jax=jax.__version__,
+                    compile_wall_seconds=compile_wall)
     rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])
             for m in chosen]
     return EvalResult(rows=rows, episodes=episodes, settings=settings, compile_seconds=compile_s)
@@ -243,6 +281,9 @@ def add_evaluate_args(p) -> None:
     p.add_argument("--staging", type=int, default=None,
                    help="objects the staging area holds, i.e. most removals per viewpoint "
                         "(default: 3; 0 = unlimited)")
+    p.add_argument("--compile-workers", type=int, default=None,
+                   help="threads compiling the methods' programs at the start (default: one "
+                        "per program up to the CPU count; 1 = one after the other)")
     p.add_argument("--devices", type=int, default=None,
                    help="split each batch of scenes over N devices (batch-size per device)")
     p.add_argument("--allow-untrained", action="store_true",
@@ -295,7 +336,8 @@ def cmd_evaluate(args, command: str | None = None) -> int:
     res = evaluate(jax.random.PRNGKey(args.seed), args.n_scenes,
                    _methods_from_args(args.methods), cfg=cfg, batch_size=args.batch_size,
                    timing=args.timing, allow_untrained=args.allow_untrained,
-                   progress=not args.no_progress, devices=args.devices)
+                   progress=not args.no_progress, devices=args.devices,
+                   compile_workers=args.compile_workers)
     res.settings.update(seed=args.seed, preset=args.preset, devices=args.devices)
     paths = report.write_results(res, args.out, command=command)
     print(report.markdown_table(res))

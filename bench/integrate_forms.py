@@ -1,0 +1,150 @@
+"""Voxel integration: the shipped form against alternative layouts of the same rule (GPU study).
+
+The shipped ``integrate_rt`` runs over the grid in its (X, Y, Z) storage order, z fastest. The
+camera looks along +x into the shelf, so voxels one after another in z project ~8 pixels apart
+vertically (at 320x180): every depth gather of a warp touches its own 32-byte sector. Voxels
+one after another in x lie on nearly the same ray and hit the same pixels. "x_fastest" computes
+the new observation in (Y, Z, X) order (gathers coalesced), stores it as int8, and lets a
+second pass transpose it back and take the max with the labels (1 B written and read again a
+voxel). Every form must give labels identical to the shipped one; the JSON holds the times,
+the number of fusions in each optimized HLO module and the in-view fraction of voxels.
+Run: python bench/integrate_forms.py [--batch 1024]
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import block, copy_bandwidth, parser, timeit, write  # noqa: E402
+
+import lgas_jax as lg  # noqa: E402
+from lgas_jax._src import voxels as V  # noqa: E402
+
+
+def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, order):
+    """Observation labels (int8) of the rule in ``integrate_rt``, axes laid out in ``order``
+    (a permutation of 'xyz'); returns (obs in that order, in-view mask)."""
+    height, width = depth.shape
+    axes = [origin[a] + (jnp.arange(n, dtype=jnp.float32) + 0.5) * voxel - position[a]
+            for a, n in enumerate(shape)]
+    pos = {c: i for i, c in enumerate(order)}
+
+    def bc(a):
+        s = [1, 1, 1]
+        s[pos["xyz"[a]]] = shape[a]
+        return axes[a].reshape(s)
+
+    x, y, z = bc(0), bc(1), bc(2)
+    pcx, pcy, z = (x * rotation[0, c] + y * rotation[1, c] + z * rotation[2, c]
+                   for c in range(3))
+    zs = jnp.where(z > 1e-6, z, 1e-6)
+    ui = jnp.round(fx * pcx / zs + cx).astype(jnp.int32)
+    vi = jnp.round(fy * pcy / zs + cy).astype(jnp.int32)
+    in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
+    d = depth.reshape(-1)[jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)]
+    d = jnp.where(d > 0, d, jnp.inf)
+    half = voxel / 2
+    occupied = in_img & (jnp.abs(z - d) <= half)
+    free = in_img & (z < d - half)
+    return jnp.where(occupied, 2, jnp.where(free, 1, 0)).astype(jnp.int8), in_img
+
+
+def x_fastest(state, depth, view, cam):
+    """Same labels as ``lg.integrate``; the observation is computed in (Y, Z, X) order."""
+    view = jnp.asarray(view, jnp.float32)
+    rot = lg.look_at_rotation(view)
+    obs, _ = _project(state.origin, state.voxel, state.labels.shape, depth, rot, view[:3],
+                      *cam.intrinsics, order="yzx")
+    obs = jax.lax.optimization_barrier(obs)  # keep the coalesced pass apart from the transpose
+    obs = jnp.transpose(obs, (2, 0, 1))
+    lab = state.labels
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
+def x_fastest_unfenced(state, depth, view, cam):
+    """``x_fastest`` without the barrier: XLA may fuse the transpose back in (and recompute)."""
+    view = jnp.asarray(view, jnp.float32)
+    obs, _ = _project(state.origin, state.voxel, state.labels.shape, depth,
+                      lg.look_at_rotation(view), view[:3], *cam.intrinsics, order="yzx")
+    obs = jnp.transpose(obs, (2, 0, 1))
+    lab = state.labels
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
+def yzx_storage(state, depth, view, cam):
+    """The bound on a storage change: labels kept in (Y, Z, X) order (state.labels transposed
+    before timing), updated in one x-fastest pass. Returns labels in (Y, Z, X) order."""
+    view = jnp.asarray(view, jnp.float32)
+    lab = state.labels
+    shape = (lab.shape[2], lab.shape[0], lab.shape[1])
+    obs, _ = _project(state.origin, state.voxel, shape, depth, lg.look_at_rotation(view),
+                      view[:3], *cam.intrinsics, order="yzx")
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
+def in_view_fraction(state, depth, view, cam):
+    view = jnp.asarray(view, jnp.float32)
+    _, ok = _project(state.origin, state.voxel, state.labels.shape, depth,
+                     lg.look_at_rotation(view), view[:3], *cam.intrinsics, order="xyz")
+    return ok.mean()
+
+
+FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
+         "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage}
+
+
+def fusions(compiled) -> int:
+    text = compiled.as_text()
+    return len(re.findall(r"^\s*\S+ = \S+ fusion\(", text, re.M))
+
+
+def main():
+    p = parser("integrate_forms")
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--hlo-dir", default=None, help="write each form's optimized HLO here")
+    args = p.parse_args()
+    cam = lg.CameraConfig()
+    scenes = lg.sample_scenes(jax.random.PRNGKey(0), lg.SceneConfig(), args.batch)
+    states = jax.vmap(lg.init_grid)(scenes)
+    views = jax.vmap(lg.initial_viewpoint)(scenes)
+    depths = jax.vmap(lg.render, in_axes=(0, 0, None))(scenes, views, cam).depth
+    n_vox = int(np.prod(states.labels.shape[1:]))
+    frac = float(jax.vmap(in_view_fraction, in_axes=(0, 0, 0, None))(states, depths, views,
+                                                                      cam).mean())
+    bw = copy_bandwidth()
+    floor_bytes = args.batch * (2 * n_vox + 4 * cam.width * cam.height)
+    floor_s = floor_bytes / (bw["GBps"] * 1e9)
+    ref = None
+    out = {}
+    yzx = states.replace(labels=jnp.transpose(states.labels, (0, 2, 3, 1)))
+    for name, fn in FORMS.items():
+        st = yzx if name == "yzx_storage" else states
+        f = jax.jit(jax.vmap(fn, in_axes=(0, 0, 0, None)), static_argnums=3)
+        compiled = f.lower(st, depths, views, cam).compile()
+        labels = np.asarray(compiled(st, depths, views).labels)
+        if name == "yzx_storage":
+            labels = np.transpose(labels, (0, 3, 1, 2))
+        if args.hlo_dir:
+            os.makedirs(args.hlo_dir, exist_ok=True)
+            with open(os.path.join(args.hlo_dir, f"{name}_{args.batch}.hlo.txt"), "w") as fh:
+                fh.write(compiled.as_text())
+        ref = labels if ref is None else ref
+        t = timeit(lambda: block(compiled(st, depths, views).labels), args.repeats)
+        out[name] = dict(t, voxels_per_s=n_vox * args.batch / t["median_s"],
+                         fraction_of_floor=floor_s / t["median_s"], fusions=fusions(compiled),
+                         equal_to_shipped=bool(np.array_equal(labels, ref)))
+    write(args.out, dict(benchmark="integrate_forms", batch=args.batch,
+                         grid=list(states.labels.shape[1:]), image=f"{cam.width}x{cam.height}",
+                         in_view_fraction=frac, copy_bandwidth=bw, floor_bytes=floor_bytes,
+                         floor_s=floor_s, forms=out))
+
+
+if __name__ == "__main__":
+    main()

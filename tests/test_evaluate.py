@@ -16,7 +16,7 @@ import lgas_jax as lg
 from lgas_jax._src.catalog import BOX
 from lgas_jax._src.pipeline import report
 from lgas_jax._src.pipeline.evaluate import (add_evaluate_args, cmd_evaluate, config_from_args,
-                                             evaluate, region_density)
+                                             default_batch_size, evaluate, region_density)
 from lgas_jax._src.pipeline.methods import PAPER_TABLE
 
 from test_pipeline import CFG, TINY  # noqa: E402  (tests/ is on sys.path under pytest)
@@ -70,6 +70,21 @@ def test_same_key_same_table_and_episode_timing_agrees(result, nets):
     first = [strip(e) for e in result.episodes if e["method"] == "Random"]
     assert [strip(e) for e in again.episodes] == first
     assert again.settings["timing"] == "episode"
+
+
+def test_default_batch_and_threaded_compile_agree(result, nets):
+    # the backend's default chunk (1 scene on a CPU: padded chunks of 2 before) and programs
+    # compiled in two threads give the same episodes as the fixture's chunks of 2
+    again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, progress=False,
+                     compile_workers=2)
+    strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
+    assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
+                                                  if e["method"] == "Random"]
+    assert again.settings["batch_size"] == min(3, default_batch_size())
+    assert again.settings["compile_wall_seconds"] > 0
+    with pytest.raises(ValueError, match="compile_workers"):
+        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, compile_workers=0,
+                 progress=False)
 
 
 def test_write_results(result, tmp_path):

@@ -267,8 +267,8 @@ def cmd_evaluate(args) -> int:
 
     from lgas_jax._src.pipeline.evaluate import cmd_evaluate as run
 
-    for name in ("n_scenes", "batch_size"):
-        if getattr(args, name) < 1:
+    for name in ("n_scenes", "batch_size", "compile_workers"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise UsageError(f"lgas evaluate: --{name.replace('_', '-')} must be positive")
     check_devices(args)
     return run(args, command=shlex.join(["lgas"] + sys.argv[1:]))

@@ -37,6 +37,17 @@ from lgas_jax._src.scene import SceneConfig, sample_scenes
 from lgas_jax._src.views import initial_viewpoint
 
 TIMINGS = ("batched", "episode")
+# Scenes per vmapped call when none is given. A vmapped episode runs until its slowest scene
+# ends (the finished ones still compute, masked), which only pays where the batch runs in
+# parallel: on 2 CPU cores 20 scenes x 3 methods took 106 s in batches of 10 and 75 s one by
+# one (same episodes), on an H100 batches of 100 ran 800 episodes in 13 s.
+DEFAULT_BATCH = {"cpu": 1}
+ACCELERATOR_BATCH = 100
+
+
+def default_batch_size() -> int:
+    """Scenes per vmapped call for the default backend: 1 on a CPU, 100 on an accelerator."""
+    return DEFAULT_BATCH.get(jax.default_backend(), ACCELERATOR_BATCH)
 
 
 @dataclass
@@ -166,7 +177,8 @@ def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_s
 
 def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | None = None,
              scene_cfg: SceneConfig | None = None, nets: dict | None = None,
-             allow_untrained: bool = False, batch_size: int = 10, timing: str = "batched",
+             allow_untrained: bool = False, batch_size: int | None = None,
+             timing: str = "batched",
              robot: RobotTimeModel = ROBOT, progress: bool = True,
              backend: str = "auto", devices: int | None = None, mesh=None,
              compile_workers: int | None = None) -> EvalResult:
@@ -174,7 +186,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
 
     key: PRNG key (same key, same table up to timings); methods: registry names (default all);
     cfg: SensingConfig; nets / allow_untrained: as in ``run_episode`` (default: the shipped
-    weights via ``load_scorenet``); batch_size: scenes per vmapped call; timing: "batched" or
+    weights via ``load_scorenet``); batch_size: scenes per vmapped call (default
+    ``default_batch_size()``: 1 on a CPU, 100 on an accelerator); timing: "batched" or
     "episode" (see the module doc); progress: tqdm bars; devices / mesh: split each batched
     call's scenes over a device mesh (batch_size scenes per device; "batched" timing only);
     compile_workers: threads that compile the methods' programs before the first episode
@@ -190,6 +203,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
         raise ValueError(f"methods lists a method twice: {names}")
     if not isinstance(n_scenes, (int, np.integer)) or n_scenes < 1:
         raise ValueError(f"n_scenes must be a positive integer, got {n_scenes!r}")
+    if batch_size is None:
+        batch_size = default_batch_size()
     if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
         raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     if timing not in TIMINGS:
@@ -265,7 +280,8 @@ def add_evaluate_args(p) -> None:
                         f"({', '.join(methods_lib.METHODS)})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--out", default="results", help="output folder (default: results)")
-    p.add_argument("--batch-size", type=int, default=10, help="scenes per vmapped call (10)")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="scenes per vmapped call (default: 1 on a CPU, 100 on a GPU)")
     p.add_argument("--timing", choices=TIMINGS, default="batched",
                    help="planning time: amortized over a batch, or per episode run alone")
     p.add_argument("--preset", choices=PRESETS, default="paper",

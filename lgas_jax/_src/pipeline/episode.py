@@ -199,33 +199,38 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         return (rec.n_views < v_max) & (cov < cfg.c_max)
 
     def view_body(c):
-        key, state, _, rec = c
+        key, state, cov, rec = c
         key, k_plan, k_rm = jax.random.split(key, 3)
         # Alg. 2 line 7: GMM-MPC on the current belief, the scene restored
         # the overview and every viewpoint taken so far are excluded (see revisits)
         visited = jnp.concatenate([v0[None], rec.views])
         view, score = plan_viewpoint(k_plan, scene, state, roi_mask, variables, scorer=scorer,
                                      cfg=cfg, visited=visited, n_visited=rec.n_views + 1)
-        state, cov, info, r = look(state, scene.active, view, rec.n_steps + 1)  # line 8
         vi = rec.n_views
-        rec = _log(rec, vi, -1, cov, scene.active, r).replace(
-            views=rec.views.at[vi].set(view), plan_score=rec.plan_score.at[vi].set(score))
-        slot, found = choose(jax.random.fold_in(k_rm, 0), info, scene.active)  # line 9
+        rec = rec.replace(views=rec.views.at[vi].set(view),
+                          plan_score=rec.plan_score.at[vi].set(score))
 
+        # One loop for line 8 and the removal phase (lines 9-16), so the program holds one
+        # copy of the renderer and the frame summary: pass i = 0 observes v with every object
+        # in place, pass i >= 1 first takes out the object chosen after pass i - 1.
         def rm_cond(d):
-            _, cov, _, slot, found, n, _ = d
-            return (cov < cfg.c_max) & found & (n < r_max)  # line 10
+            _, cov, _, _, found, i, _ = d
+            return (i == 0) | ((cov < cfg.c_max) & found & (i <= r_max))  # line 10
 
         def rm_body(d):
-            state, _, active, slot, _, n, rec = d
-            active = active.at[slot].set(False)  # lines 12-13: pop, carry to the staging area
-            state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # line 14
-            rec = _log(rec, vi, slot, cov, active, r)
-            slot, found = choose(jax.random.fold_in(k_rm, n + 1), info, active)  # line 15
-            return state, cov, active, slot, found, n + 1, rec
+            state, _, active, slot, _, i, rec = d
+            removed = jnp.where(i > 0, slot, -1)
+            # lines 12-13: pop, carry to the staging area
+            active = jnp.where(i > 0, active.at[slot].set(False), active)
+            state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # lines 8, 14
+            rec = _log(rec, vi, removed, cov, active, r)
+            slot, found = choose(jax.random.fold_in(k_rm, i), info, active)  # lines 9, 15
+            return state, cov, active, slot, found, i + 1, rec
 
-        state, cov, _, _, _, n_rm, rec = jax.lax.while_loop(
-            rm_cond, rm_body, (state, cov, scene.active, slot, found, jnp.int32(0), rec))
+        state, cov, _, _, _, passes, rec = jax.lax.while_loop(
+            rm_cond, rm_body, (state, cov, scene.active, jnp.int32(0), jnp.bool_(False),
+                               jnp.int32(0), rec))
+        n_rm = passes - 1
         # line 17: restoration -- the next iteration plans and looks with scene.active again
         rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,
                           objects_moved=rec.objects_moved + n_rm)

@@ -124,9 +124,15 @@ def _chunk_step(batch_size, timing, mesh) -> int:
     return step * mesh.size if mesh is not None else step  # batch_size scenes per device
 
 
-def _chunk_args(a, step, n, timing, keys, scenes, boxes, masks, variables, policy, mesh):
-    """The core's arguments for the chunk of scenes starting at ``a``."""
-    if timing == "batched":  # pad the last chunk with its last scene: one compile
+def _vmapped(step, mesh) -> bool:
+    """Whether chunks go through the vmapped program; a chunk of one scene on one device runs
+    the single-scene program (the same episodes as timing="episode", to the last bit)."""
+    return step > 1 or mesh is not None
+
+
+def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, policy, mesh):
+    """The core's arguments for the chunk of ``step`` scenes starting at ``a``."""
+    if _vmapped(step, mesh):  # pad the last chunk with its last scene: one compile
         idx = jnp.asarray(np.minimum(np.arange(a, a + step), n - 1))
         args = episode_args(keys[idx], _take(scenes, idx), boxes[idx], masks[idx], variables,
                             policy)
@@ -141,9 +147,9 @@ def _precompile(chosen, scenes, tasks, keys, cfg, nets, allow_untrained, batch_s
     step, jobs = _chunk_step(batch_size, timing, mesh), []
     for m in chosen:
         scorer, variables, boxes, masks = _method_inputs(m, tasks, cfg, nets, allow_untrained)
-        args = _chunk_args(0, step, len(tasks), timing, keys, scenes, boxes, masks, variables,
-                           m.policy, mesh)
-        jobs.append((timing == "batched", scorer, cfg, args, mesh))
+        args = _chunk_args(0, step, len(tasks), keys, scenes, boxes, masks, variables, m.policy,
+                           mesh)
+        jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
     seconds = precompile_episodes(jobs, workers)
     return {m.name: s for m, s in zip(chosen, seconds)}
 
@@ -156,16 +162,16 @@ def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_s
     step = _chunk_step(batch_size, timing, mesh)
     for a in range(0, n, step):
         real = min(step, n - a)
-        args = _chunk_args(a, step, n, timing, keys, scenes, boxes, masks, variables,
-                           method.policy, mesh)
-        exe, cs = compiled_episode(timing == "batched", scorer, cfg, args, mesh)
+        args = _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, method.policy,
+                           mesh)
+        exe, cs = compiled_episode(_vmapped(step, mesh), scorer, cfg, args, mesh)
         compile_s += cs
         t0 = time.perf_counter()
         rec = distributed.to_host(jax.block_until_ready(exe(*args)))
         per = (time.perf_counter() - t0) / real
         for j in range(real):
             i = a + j
-            one = _take(rec, j) if timing == "batched" else rec
+            one = _take(rec, j) if _vmapped(step, mesh) else rec
             t = tasks[i]
             res = result_from_record(one, v0s[i], method.name, t.prompt, robot,
                                      planning_seconds=per, parse_seconds=t.parse_seconds)

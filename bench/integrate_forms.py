@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -127,7 +128,9 @@ def main():
     for name, fn in FORMS.items():
         st = yzx if name == "yzx_storage" else states
         f = jax.jit(jax.vmap(fn, in_axes=(0, 0, 0, None)), static_argnums=3)
+        t0 = time.perf_counter()
         compiled = f.lower(st, depths, views, cam).compile()
+        compile_s = time.perf_counter() - t0
         labels = np.asarray(compiled(st, depths, views).labels)
         if name == "yzx_storage":
             labels = np.transpose(labels, (0, 3, 1, 2))
@@ -137,6 +140,7 @@ def main():
                 fh.write(compiled.as_text())
         ref = labels if ref is None else ref
         t = timeit(lambda: block(compiled(st, depths, views).labels), args.repeats)
+        t["first_call_s"] = compile_s  # lowering + compile (timeit's first call was warm)
         out[name] = dict(t, voxels_per_s=n_vox * args.batch / t["median_s"],
                          fraction_of_floor=floor_s / t["median_s"], fusions=fusions(compiled),
                          equal_to_shipped=bool(np.array_equal(labels, ref)))

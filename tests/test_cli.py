@@ -170,6 +170,9 @@ def test_bench_table_of_committed_results(capsys):
     # a result named with a size after the platform is still read as its benchmark
     assert "| observe_gpu_1024 | integrate, 1024 scenes vmapped" in text
     assert "previous XLA form" in text and "bytes-moved floor" in text
+    # the layout study's forms, each checked label for label against the shipped one
+    assert "| integrate_forms_cpu | integrate 8 scenes, x_fastest form" in text
+    assert "LABELS DIFFER" not in text
 
 
 def test_bench_runs_a_script(tmp_path):

@@ -24,6 +24,8 @@ SCRIPTS = {
                "ray casting vs MuJoCo mj_multiRay"),
     "observe": ("observe.py", ["--batch", "8", "--repeats", "5"],
                 "voxel integration vs NumPy"),
+    "integrate_forms": ("integrate_forms.py", ["--batch", "8", "--repeats", "5"],
+                        "voxel integration in other layouts (a GPU study)"),
     "generate": ("generate.py", ["--samples", "20", "--batch-scenes", "2", "--repeats", "4"],
                  "training samples per second"),
     "train": ("train.py", ["--batches", "16", "--steps", "2", "--repeats", "2"],
@@ -185,6 +187,18 @@ def _rows_observe(d):
                first=_g(d, "observe_render_plus", "first_call_s"), unit="ms")
 
 
+def _rows_integrate_forms(d):
+    forms, b = d.get("forms", {}), d.get("batch")
+    shipped = _g(forms, "shipped", "median_s")
+    for name, f in forms.items():
+        ratio = shipped / f["median_s"] if shipped and f.get("median_s") else None
+        same = "" if f.get("equal_to_shipped") else ", LABELS DIFFER"
+        yield _row(f"integrate {b} scenes, {name} form ({f.get('fraction_of_floor', 0):.0%} of "
+                   f"the bytes floor{same})", f.get("voxels_per_s"),
+                   _g(forms, "shipped", "voxels_per_s"), ratio, f.get("first_call_s"),
+                   "voxels/s", "shipped form")
+
+
 def _rows_generate(d):
     yield _row(f"make_samples ({d.get('samples')} samples, {d.get('batch_scenes')} scenes at "
                "once)", d.get("samples_per_s"), first=_g(d, "timing", "first_call_s"),
@@ -295,7 +309,8 @@ def _rows_generic(d, prefix=""):
             yield from _rows_generic(v, f"{prefix}{i}.")
 
 
-_SUMMARIZERS = {"render": _rows_render, "observe": _rows_observe, "generate": _rows_generate,
+_SUMMARIZERS = {"render": _rows_render, "observe": _rows_observe,
+                "integrate_forms": _rows_integrate_forms, "generate": _rows_generate,
                 "train": _rows_train, "gmm": _rows_gmm, "blocking": _rows_blocking,
                 "parse": _rows_parse, "plan": _rows_plan, "scale": _rows_scale}
 

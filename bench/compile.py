@@ -1,0 +1,65 @@
+"""Compile time of the full evaluation's episode programs (one per distinct scorer).
+
+``lgas evaluate`` compiles every method's program before its first episode
+(``episode.precompile_episodes``): the programs are traced one after the other and XLA compiles
+them in worker threads. This times that step for each ``--workers`` count in one process (each
+from scratch: the in-process executable cache and JAX's caches cleared, no persistent cache),
+the first count being the named reference (1 = one program after the other, as before).
+Run: python bench/compile.py [--workers 1,0] [--methods all]   (0 = the default thread count)
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import jax
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import parser, write  # noqa: E402
+
+from lgas_jax._src.language import make_prompt, roi_for  # noqa: E402
+from lgas_jax._src.pipeline import episode  # noqa: E402
+from lgas_jax._src.pipeline import evaluate as ev  # noqa: E402
+from lgas_jax._src.pipeline import methods as methods_lib  # noqa: E402
+from lgas_jax._src.pipeline.evaluate import Task, default_batch_size  # noqa: E402
+from lgas_jax._src.scene import SceneConfig, sample_scenes  # noqa: E402
+
+
+def main():
+    p = parser("compile")
+    p.add_argument("--workers", default="1,0", help="comma-separated thread counts (0 = default)")
+    p.add_argument("--methods", default="all", help="comma-separated registry names or 'all'")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="scenes per vmapped call (default: the backend's, as lgas evaluate)")
+    args = p.parse_args()
+    names = list(methods_lib.METHODS) if args.methods == "all" else args.methods.split(",")
+    chosen = [methods_lib.get_method(m) for m in names]
+    cfg = ev.SensingConfig()
+    batch = args.batch_size or default_batch_size()
+    scenes = sample_scenes(jax.random.PRNGKey(0), SceneConfig(), batch)
+    tasks = []
+    for i in range(batch):  # the generated ROI: no parser needed for a compile
+        _, slot, direction = make_prompt(jax.random.PRNGKey(i), scenes[i], grid=cfg.grid)
+        tasks.append(Task(i, "", slot, direction, roi_for(scenes[i], slot, direction, cfg.grid),
+                          0.0, True, 0.0))
+    keys = jax.random.split(jax.random.PRNGKey(1), batch)
+    runs = []
+    for w in [int(x) for x in args.workers.split(",")]:
+        episode._COMPILED.clear()
+        jax.clear_caches()
+        t0 = time.perf_counter()
+        sec = ev._precompile(chosen, scenes, tasks, keys, cfg, None, False, batch, "batched",
+                             None, w or None)
+        runs.append(dict(workers=w or min(len({m.scorer for m in chosen}), os.cpu_count() or 1),
+                         wall_s=time.perf_counter() - t0, per_method_s=sec))
+        print(runs[-1], flush=True)
+    ref = runs[0]["wall_s"]
+    write(args.out, dict(benchmark="compile", methods=names, batch_size=batch,
+                         programs=len({m.scorer for m in chosen}), runs=runs,
+                         speedup_vs_first=[ref / r["wall_s"] for r in runs]))
+
+
+if __name__ == "__main__":
+    main()

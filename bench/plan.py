@@ -100,6 +100,36 @@ def main():
     batched = timeit(lambda: block(decide_b(keys, scenes, states, masks, variables)),
                      max(3, args.repeats // 2))
 
+    # the bfloat16 trunk (SensingConfig.trunk_dtype): same decisions and scenes, same keys
+    cfg16 = cfg.replace(trunk_dtype="bfloat16")
+    decide16 = jax.jit(functools.partial(plan_viewpoint, scorer=scorer, cfg=cfg16))
+    decision16 = timeit(lambda: block(decide16(key, scene, state, roi.mask, variables)),
+                        args.repeats)
+    trunk16 = timeit(lambda: block(viewpoint_scorer(net, variables, state, roi.mask,
+                                                    trunk_dtype="bfloat16").args[2]),
+                     args.repeats)
+    decide16_b = jax.jit(jax.vmap(functools.partial(plan_viewpoint, scorer=scorer, cfg=cfg16),
+                                  in_axes=(0, 0, 0, 0, None)))
+    batched16 = timeit(lambda: block(decide16_b(keys, scenes, states, masks, variables)),
+                       max(3, args.repeats // 2))
+    v32, s32 = decide_b(keys, scenes, states, masks, variables)
+    v16, s16 = decide16_b(keys, scenes, states, masks, variables)
+    scores16 = viewpoint_scorer(net, variables, state, roi.mask, trunk_dtype="bfloat16")(views)
+    bf16 = dict(
+        decision=decision16, trunk=trunk16,
+        batched=dict(scenes=n, **batched16, decisions_per_s=n / batched16["median_s"]),
+        speedup_decision=decision["median_s"] / decision16["median_s"],
+        speedup_trunk=trunk["median_s"] / trunk16["median_s"],
+        speedup_batched=batched["median_s"] / batched16["median_s"],
+        max_abs_score_diff_points=float(100 * jnp.abs(scores16 - score_fn(views)).max()),
+        batched_same_views=int(jnp.sum(jnp.all(jnp.abs(v32 - v16) < 1e-6, -1))),
+        batched_max_view_shift_m=float(jnp.abs(v32 - v16)[:, :3].max()),
+        # plan quality: the bfloat16 decision's view scored by the float32 net, against the
+        # float32 decision's own best (GMM-MPC is a sampler: a tiny score change moves the
+        # elites, so the views differ; what matters is how good the chosen view is)
+        batched_regret_points=[float(x) for x in 100 * (s32 - predict_coverage(
+            net, variables, states.labels, masks, v16, origin=states.origin))])
+
     others = {}
     for kind in ("ig", "oracle"):
         f = jax.jit(functools.partial(plan_viewpoint, scorer=Scorer(kind=kind), cfg=cfg))
@@ -120,12 +150,16 @@ def main():
                          per_candidate_s=per_candidate,
                          decision_s_extrapolated=per_candidate * n_cand),
         speedup_vs_predecessor=per_candidate * n_cand / decision["median_s"],
-        ig=others["ig"], oracle=others["oracle"])
+        ig=others["ig"], oracle=others["oracle"], bf16_trunk=bf16)
     print(f"decision {decision['median_s'] * 1e3:.1f} ms (trunk {trunk['median_s'] * 1e3:.1f} "
           f"+ {n_cand} heads {heads['median_s'] * 1e3:.1f}); batched {n} scenes: "
           f"{result['batched']['decisions_per_s']:.2f} decisions/s; predecessor "
           f"{per_candidate * 1e3:.1f} ms/candidate -> {per_candidate * n_cand:.1f} s/decision "
-          f"({result['speedup_vs_predecessor']:.0f}x)", flush=True)
+          f"({result['speedup_vs_predecessor']:.0f}x); bfloat16 trunk: decision "
+          f"{decision16['median_s'] * 1e3:.1f} ms, trunk {trunk16['median_s'] * 1e3:.1f} ms, "
+          f"regret of its batched decisions (float32 score points) "
+          f"{min(bf16['batched_regret_points']):+.2f} .. {max(bf16['batched_regret_points']):+.2f}",
+          flush=True)
     write(args.out, result)
 
 

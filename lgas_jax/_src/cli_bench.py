@@ -282,6 +282,18 @@ def _rows_plan(d):
         if r:
             yield _row(f"{name} decision, {r.get('candidates')} candidates", _ms(r["median_s"]),
                        first=r.get("first_call_s"), unit="ms")
+    h = d.get("bf16_trunk")
+    if h and dec:
+        yield _row(f"decision, bfloat16 trunk (scores within {h['max_abs_score_diff_points']:.2f}"
+                   " points)", _ms(h["decision"]["median_s"]), _ms(dec["median_s"]),
+                   h.get("speedup_decision"), h["decision"].get("first_call_s"), "ms",
+                   "float32 trunk")
+        reg = h.get("batched_regret_points") or [0.0]
+        yield _row(f"decisions vmapped, bfloat16 trunk (float32 score of its view minus the "
+                   f"float32 decision's: {-max(reg):+.2f} .. {-min(reg):+.2f} points)",
+                   h["batched"]["decisions_per_s"],
+                   _g(b, "decisions_per_s"), h.get("speedup_batched"),
+                   h["batched"].get("first_call_s"), "decisions/s", "float32 trunk")
 
 
 def _rows_scale(d):

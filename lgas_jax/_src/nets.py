@@ -205,8 +205,11 @@ class _ScoreNetBase(nn.Module):
             raise ValueError(f"{type(self).__name__}: grid shape {tuple(grid.shape)} does not end "
                              f"in the net's grid_shape {self.cfg.grid_shape}")
 
-    def trunk(self, grid, roi=None, train: bool = False):
-        """grid (B, X, Y, Z) int8 labels, roi (B, X, Y, Z) bool -> Z_S (B, latent)."""
+    def trunk(self, grid, roi=None, train: bool = False, dtype=None):
+        """grid (B, X, Y, Z) int8 labels, roi (B, X, Y, Z) bool -> Z_S (B, latent) float32.
+
+        dtype: the computation's dtype (None: float32); with variables cast to the same dtype
+        (``cast_floats``) the layers run in it, e.g. bfloat16 (see ``viewpoint_scorer``)."""
         self._check_grid(grid)
         if self.use_roi:
             if roi is None or tuple(roi.shape) != tuple(grid.shape):
@@ -216,7 +219,9 @@ class _ScoreNetBase(nn.Module):
             x = encode_grid(grid, roi)
         else:
             x = encode_grid(grid)
-        return self.trunk_net(x, train)
+        if dtype is not None:
+            x = x.astype(dtype)
+        return self.trunk_net(x, train).astype(jnp.float32)
 
     def head(self, features, views, origin):
         """features (B, latent) or (latent,), views (B, 6), origin (B, 3) or (3,) -> ĉ (B,).
@@ -299,16 +304,25 @@ def init_variables(net: _ScoreNetBase, key):
     return jax.tree_util.tree_map_with_path(draw, shapes)
 
 
+TRUNK_DTYPES = ("float32", "bfloat16")
+
+
+def cast_floats(tree, dtype):
+    """Every floating-point leaf of ``tree`` (net variables) as ``dtype``."""
+    return jax.tree_util.tree_map(
+        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
+
+
 def num_params(variables) -> int:
     return sum(int(np.prod(x.shape)) for x in jax.tree_util.tree_leaves(variables))
 
 
-def _trunk_head(net, variables, grid, roi, views, origin):
-    feats = net.apply(variables, grid, roi, method=type(net).trunk)
+def _trunk_head(net, variables, grid, roi, views, origin, dtype="float32"):
+    feats = _trunk(net, variables, grid, roi, dtype)
     return net.apply(variables, feats, views, origin, method=type(net).head)
 
 
-_trunk_head = jax.jit(_trunk_head, static_argnums=0)
+_trunk_head = jax.jit(_trunk_head, static_argnums=(0, 6))
 
 
 def _labels_origin(grid, origin):
@@ -320,13 +334,17 @@ def _labels_origin(grid, origin):
     return grid, origin
 
 
-def predict_coverage(net, variables, grid, roi, views, origin=None):
+def predict_coverage(net, variables, grid, roi, views, origin=None,
+                     trunk_dtype: str = "float32"):
     """Predicted coverage (B,) in [0, 1], BatchNorm in inference mode.
 
     grid: a VoxelState, or (X, Y, Z) / (B, X, Y, Z) int8 labels with ``origin`` (3,) / (B, 3);
     roi: bool mask of the grid's shape (None for ScoreNet); views: (B, 6) world frame.
-    One grid with B views runs the trunk once; B grids pair with B views.
+    One grid with B views runs the trunk once; B grids pair with B views. trunk_dtype: as in
+    ``viewpoint_scorer``.
     """
+    if trunk_dtype not in TRUNK_DTYPES:
+        raise ValueError(f"trunk_dtype must be one of {TRUNK_DTYPES}, got {trunk_dtype!r}")
     labels, origin = _labels_origin(grid, origin)
     labels = jnp.asarray(labels, jnp.int8)
     views = jnp.asarray(views, jnp.float32)
@@ -348,12 +366,15 @@ def predict_coverage(net, variables, grid, roi, views, origin=None):
     else:
         roi = None  # ScoreNet ignores it
     labels = labels[None] if labels.ndim == 3 else labels
-    return _trunk_head(net, variables, labels, roi, views, origin)
+    return _trunk_head(net, variables, labels, roi, views, origin, trunk_dtype)
 
 
-def viewpoint_scorer(net, variables, grid, roi=None, origin=None):
+def viewpoint_scorer(net, variables, grid, roi=None, origin=None, trunk_dtype: str = "float32"):
     """Run the trunk once on one belief; returns ``score_fn(views (B, 6)) -> (B,)`` (jittable),
-    the planner's objective for ``gmm_mpc``."""
+    the planner's objective for ``gmm_mpc``. trunk_dtype: "float32" or "bfloat16" (the trunk's
+    weights and activations in bfloat16, its features and the head in float32)."""
+    if trunk_dtype not in TRUNK_DTYPES:
+        raise ValueError(f"trunk_dtype must be one of {TRUNK_DTYPES}, got {trunk_dtype!r}")
     labels, origin = _labels_origin(grid, origin)
     labels = jnp.asarray(labels, jnp.int8)
     if labels.ndim != 3:
@@ -361,15 +382,18 @@ def viewpoint_scorer(net, variables, grid, roi=None, origin=None):
     if net.use_roi and roi is None:
         raise ValueError("ROIScoreNet needs an roi mask")
     roi = None if not net.use_roi else jnp.asarray(roi, bool)[None]
-    feats = _trunk(net, variables, labels[None], roi)[0]
+    feats = _trunk(net, variables, labels[None], roi, trunk_dtype)[0]
     # a partial of a jitted function: weights and features travel as arguments, never as
     # constants baked into a compiled program
     return functools.partial(_head, net, variables, feats, jnp.asarray(origin, jnp.float32))
 
 
-@functools.partial(jax.jit, static_argnums=0)
-def _trunk(net, variables, grid, roi):
-    return net.apply(variables, grid, roi, method=type(net).trunk)
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _trunk(net, variables, grid, roi, dtype="float32"):
+    if dtype == "float32":
+        return net.apply(variables, grid, roi, method=type(net).trunk)
+    return net.apply(cast_floats(variables, dtype), grid, roi, dtype=dtype,
+                     method=type(net).trunk)
 
 
 @functools.partial(jax.jit, static_argnums=0)

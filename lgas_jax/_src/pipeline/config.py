@@ -13,6 +13,7 @@ from flax import struct
 
 from lgas_jax._src.camera import CameraConfig
 from lgas_jax._src.gmm import MPCConfig
+from lgas_jax._src.nets import TRUNK_DTYPES
 from lgas_jax._src.robot.noise import SensorNoise
 from lgas_jax._src.views import ViewConfig
 from lgas_jax._src.voxels import GridConfig
@@ -70,6 +71,8 @@ class SensingConfig:
     can differ from them by a float ulp (XLA fuses the renderer with its neighbours there), enough
     to flip a voxel now and then; a recording to replay step by step keeps the frames. Costs
     (1 + S) x H x W x 8 bytes per episode.
+    trunk_dtype: "float32" (default) or "bfloat16": the learned scorers' 3D-CNN trunk computes
+    in this dtype (weights cast at each decision; features and head stay float32).
     """
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
@@ -90,6 +93,7 @@ class SensingConfig:
     ig_step: float = struct.field(pytree_node=False, default=0.5)
     sensor_noise: SensorNoise | None = struct.field(pytree_node=False, default=None)
     keep_frames: bool = struct.field(pytree_node=False, default=False)
+    trunk_dtype: str = struct.field(pytree_node=False, default="float32")
 
     def __post_init__(self):
         if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
@@ -125,6 +129,9 @@ class SensingConfig:
         if self.sensor_noise is not None and not isinstance(self.sensor_noise, SensorNoise):
             raise ValueError(f"SensingConfig.sensor_noise must be None or a SensorNoise, got "
                              f"{type(self.sensor_noise).__name__}")
+        if self.trunk_dtype not in TRUNK_DTYPES:
+            raise ValueError(f"SensingConfig.trunk_dtype must be one of {TRUNK_DTYPES}, got "
+                             f"{self.trunk_dtype!r}")
         if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
             raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
                              f"{self.ig_step!r}")
@@ -150,6 +157,6 @@ class SensingConfig:
                     voxel=self.grid.voxel, grid_extent=list(self.grid.extent),
                     cam=cam(self.cam), ig_cam=cam(self.ig_cam), oracle_cam=cam(self.oracle_cam),
                     mpc=m(self.mpc), cheap_mpc=m(self.cheap_mpc), ig_step=self.ig_step,
-                    reach=self.views.reach,
+                    reach=self.views.reach, trunk_dtype=self.trunk_dtype,
                     sensor_noise=None if self.sensor_noise is None
                     else self.sensor_noise.to_dict())

@@ -308,6 +308,8 @@ def add_evaluate_args(p) -> None:
                         "per program up to the CPU count; 1 = one after the other)")
     p.add_argument("--devices", type=int, default=None,
                    help="split each batch of scenes over N devices (batch-size per device)")
+    p.add_argument("--trunk-dtype", choices=("float32", "bfloat16"), default="float32",
+                   help="dtype of the learned scorers' 3D-CNN trunk (bfloat16: faster on a GPU)")
     p.add_argument("--allow-untrained", action="store_true",
                    help="run learned methods with random nets when no weights are shipped")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -327,6 +329,8 @@ def config_from_args(args) -> SensingConfig:
         cfg = SensingConfig()
     if args.c_max is not None:
         cfg = cfg.replace(c_max=args.c_max)
+    if getattr(args, "trunk_dtype", "float32") != "float32":
+        cfg = cfg.replace(trunk_dtype=args.trunk_dtype)
     if args.empty_s0:
         cfg = cfg.replace(integrate_overview=False)
     if args.staging is not None:

@@ -118,9 +118,10 @@ def make_score_fn(scorer: Scorer, variables, scene, state: VoxelState, roi_mask,
     scene as it stands when planning (all objects in place); cfg: SensingConfig.
     """
     if scorer.kind == "roi":
-        return viewpoint_scorer(scorer.net, variables, state, roi_mask)
+        return viewpoint_scorer(scorer.net, variables, state, roi_mask,
+                                trunk_dtype=cfg.trunk_dtype)
     if scorer.kind == "scene":
-        return viewpoint_scorer(scorer.net, variables, state)
+        return viewpoint_scorer(scorer.net, variables, state, trunk_dtype=cfg.trunk_dtype)
     if scorer.kind == "ig":
         return lambda v: ig_gain(v, state, roi_mask, cfg.ig_cam, cfg.ig_step)
     if scorer.kind == "oracle":

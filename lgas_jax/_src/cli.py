@@ -8,7 +8,7 @@ argument, bad prompt, missing dataset) exits with code 2 and ONE line on stderr,
 a mistake costs seconds, not a minute.
 
 Compiled programs are kept in JAX's persistent compilation cache, so the second run of a command
-loads what the first compiled (the full evaluation compiles for about 95 s on a GPU, 65 s on 2
+loads what the first compiled (the full evaluation's programs take about 60 s to compile on 2
 CPU cores): ``LGAS_COMPILE_CACHE`` names the folder (default ``$XDG_CACHE_HOME/lgas_jax/xla``,
 i.e. ``~/.cache/lgas_jax/xla``), ``LGAS_COMPILE_CACHE=off`` turns it off, and a
 ``JAX_COMPILATION_CACHE_DIR`` that is already set wins.

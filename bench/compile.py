@@ -1,7 +1,7 @@
 """Compile time of the full evaluation's episode programs (one per distinct scorer).
 
 ``lgas evaluate`` compiles every method's program before its first episode
-(``episode.precompile_episodes``): the programs are traced one after the other and XLA compiles
+(``runner.precompile_episodes``): the programs are traced one after the other and XLA compiles
 them in worker threads. This times that step for each ``--workers`` count in one process (each
 from scratch: the in-process executable cache and JAX's caches cleared, no persistent cache),
 the first count being the named reference (1 = one program after the other, as before).
@@ -15,12 +15,13 @@ import sys
 import time
 
 import jax
+import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import parser, write  # noqa: E402
 
 from lgas_jax._src.language import make_prompt, roi_for  # noqa: E402
-from lgas_jax._src.pipeline import episode  # noqa: E402
+from lgas_jax._src.pipeline import runner  # noqa: E402
 from lgas_jax._src.pipeline import evaluate as ev  # noqa: E402
 from lgas_jax._src.pipeline import methods as methods_lib  # noqa: E402
 from lgas_jax._src.pipeline.evaluate import Task, default_batch_size  # noqa: E402
@@ -45,19 +46,23 @@ def main():
         tasks.append(Task(i, "", slot, direction, roi_for(scenes[i], slot, direction, cfg.grid),
                           0.0, True, 0.0))
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
+    boxes = jnp.stack([t.roi.box for t in tasks])
+    masks = jnp.stack([jnp.asarray(t.roi.mask) for t in tasks])
+    nets_of = {m.name: methods_lib.resolve_scorer(m, None, cfg.grid) for m in chosen}
+    programs = len({m.scorer for m in chosen})
     runs = []
     for w in [int(x) for x in args.workers.split(",")]:
-        episode._COMPILED.clear()
+        runner._COMPILED.clear()
         jax.clear_caches()
         t0 = time.perf_counter()
-        sec = ev._precompile(chosen, scenes, tasks, keys, cfg, None, False, batch, "batched",
-                             None, w or None)
-        runs.append(dict(workers=w or min(len({m.scorer for m in chosen}), os.cpu_count() or 1),
+        sec = ev._precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, batch, None,
+                             w or None)
+        runs.append(dict(workers=w or min(programs, os.cpu_count() or 1),
                          wall_s=time.perf_counter() - t0, per_method_s=sec))
         print(runs[-1], flush=True)
     ref = runs[0]["wall_s"]
     write(args.out, dict(benchmark="compile", methods=names, batch_size=batch,
-                         programs=len({m.scorer for m in chosen}), runs=runs,
+                         programs=programs, runs=runs,
                          speedup_vs_first=[ref / r["wall_s"] for r in runs]))
 
 

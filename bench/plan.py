@@ -28,7 +28,7 @@ from common import block, parser, timeit, write  # noqa: E402
 
 import lgas_jax as lg  # noqa: E402
 from lgas_jax._src.checkpoint import load_scorenet  # noqa: E402
-from lgas_jax._src.nets import predict_coverage, viewpoint_scorer  # noqa: E402
+from lgas_jax._src.predict import predict_coverage, viewpoint_scorer  # noqa: E402
 from lgas_jax._src.pipeline import Scorer, SensingConfig  # noqa: E402
 from lgas_jax._src.pipeline.episode import plan_viewpoint  # noqa: E402
 from lgas_jax._src.pipeline.methods import untrained_scorenet  # noqa: E402

@@ -123,7 +123,8 @@ def _eval_inputs(n: int, cfg, key):
 
 def bench_evaluate(n_dev: int, args, pool) -> dict:
     from lgas_jax._src.pipeline import methods as methods_lib
-    from lgas_jax._src.pipeline.episode import episode_args, sensing_episode
+    from lgas_jax._src.pipeline.episode import sensing_episode
+    from lgas_jax._src.pipeline.runner import episode_args
 
     cfg, (keys, scenes, boxes, masks) = pool
     method = methods_lib.get_method(args.eval_method)

@@ -29,10 +29,11 @@ from lgas_jax._src.samples import DatasetError, Samples, generate_dataset, load_
 
 from lgas_jax._src.checkpoint import load_checkpoint, load_scorenet
 from lgas_jax._src.distributed import make_mesh
-from lgas_jax._src.nets import NetConfig, ROIScoreNet, ScoreNet, predict_coverage, viewpoint_scorer
+from lgas_jax._src.nets import NetConfig, ROIScoreNet, ScoreNet
 from lgas_jax._src.pipeline import METHODS, EpisodeResult, SensingConfig, run_episode
 from lgas_jax._src.plots import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.plots_scene import scene_figure
+from lgas_jax._src.predict import predict_coverage, viewpoint_scorer
 from lgas_jax._src.robot.detections import Detection
 from lgas_jax._src.robot.frames import FrameError, Intrinsics, SessionError
 from lgas_jax._src.robot.noise import SENSOR_PRESETS, SensorNoise, apply_sensor_noise

@@ -16,7 +16,7 @@ from lgas_jax._src.nets import NetConfig, init_variables, make_net
 from lgas_jax._src.pipeline import (METHODS, POLICIES, ROBOT, RobotTimeModel, Scorer,
                                     SensingConfig, get_method, ig_gain, robot_seconds,
                                     run_episode)
-from lgas_jax._src.pipeline.episode import compiled_episode, episode_args
+from lgas_jax._src.pipeline.runner import compiled_episode, episode_args
 from lgas_jax._src.pipeline.removal import FrameObjects, select_object
 from lgas_jax._src.render import render
 from lgas_jax._src.voxels import FREE, OCCUPIED, UNKNOWN

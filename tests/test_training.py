@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lgas_jax._src import checkpoint as ckpt
-from lgas_jax._src import nets
+from lgas_jax._src import nets, predict
 from lgas_jax._src import samples as S
 from lgas_jax._src import training as T
 from lgas_jax._src.nets import NetConfig
@@ -67,8 +67,8 @@ def test_checkpoint_round_trip(learned):
     meta, out, test = learned
     net, variables = ckpt.load_checkpoint(out)
     assert isinstance(net, nets.ROIScoreNet) and net.cfg == CFG
-    pred = nets.predict_coverage(net, variables, test.grid, test.roi, test.view,
-                                 origin=test.origin)
+    pred = predict.predict_coverage(net, variables, test.grid, test.roi, test.view,
+                                    origin=test.origin)
     m = T.regression_metrics(pred, test.coverage)
     assert m["rmse_points"] == pytest.approx(meta["test"]["rmse_points"], rel=1e-4)
     # the train-state checkpoint holds the same best model

@@ -7,7 +7,7 @@ import numpy as np
 
 from lgas_jax._src.checkpoint import load_scorenet
 from lgas_jax._src.datagen import make_samples
-from lgas_jax._src.nets import TRUNK_DTYPES, predict_coverage
+from lgas_jax._src.predict import TRUNK_DTYPES, predict_coverage
 from lgas_jax._src.training import regression_metrics
 
 

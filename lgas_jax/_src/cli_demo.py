@@ -106,7 +106,7 @@ def cmd_demo(args) -> int:
     from lgas_jax._src import plots
     from lgas_jax._src.fileio import atomic_write_json
     from lgas_jax._src.pipeline import run_episode
-    from lgas_jax._src.pipeline.episode import ground_prompt
+    from lgas_jax._src.pipeline.runner import ground_prompt
     from lgas_jax._src.render import render
     from lgas_jax._src.views import initial_viewpoint
     from lgas_jax._src.voxels import interior_mask

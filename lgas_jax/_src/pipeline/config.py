@@ -13,7 +13,7 @@ from flax import struct
 
 from lgas_jax._src.camera import CameraConfig
 from lgas_jax._src.gmm import MPCConfig
-from lgas_jax._src.nets import TRUNK_DTYPES
+from lgas_jax._src.predict import check_trunk_dtype
 from lgas_jax._src.robot.noise import SensorNoise
 from lgas_jax._src.views import ViewConfig
 from lgas_jax._src.voxels import GridConfig
@@ -129,9 +129,7 @@ class SensingConfig:
         if self.sensor_noise is not None and not isinstance(self.sensor_noise, SensorNoise):
             raise ValueError(f"SensingConfig.sensor_noise must be None or a SensorNoise, got "
                              f"{type(self.sensor_noise).__name__}")
-        if self.trunk_dtype not in TRUNK_DTYPES:
-            raise ValueError(f"SensingConfig.trunk_dtype must be one of {TRUNK_DTYPES}, got "
-                             f"{self.trunk_dtype!r}")
+        check_trunk_dtype(self.trunk_dtype, "SensingConfig.trunk_dtype")
         if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
             raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
                              f"{self.ig_step!r}")

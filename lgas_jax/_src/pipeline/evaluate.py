@@ -29,10 +29,10 @@ from lgas_jax._src.language import PromptError, make_prompt, roi_for
 from lgas_jax._src.pipeline import methods as methods_lib
 from lgas_jax._src.pipeline import report
 from lgas_jax._src.pipeline.config import CHEAP_MPC, SensingConfig
-from lgas_jax._src.pipeline.episode import (EPISODE_AXES, compiled_episode, episode_args,
-                                            ground_prompt, precompile_episodes)
 from lgas_jax._src.pipeline.result import result_from_record
 from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
+from lgas_jax._src.pipeline.runner import (EPISODE_AXES, compiled_episode, episode_args,
+                                           ground_prompt, precompile_episodes)
 from lgas_jax._src.scene import SceneConfig, sample_scenes
 from lgas_jax._src.views import initial_viewpoint
 
@@ -112,13 +112,6 @@ def _take(tree, idx):
     return jax.tree_util.tree_map(lambda x: x[idx], tree)
 
 
-def _method_inputs(method, tasks, cfg, nets, allow_untrained):
-    scorer, variables = methods_lib.resolve_scorer(method, nets, cfg.grid, allow_untrained)
-    boxes = jnp.stack([t.roi.box for t in tasks])
-    masks = jnp.stack([jnp.asarray(t.roi.mask) for t in tasks])
-    return scorer, variables, boxes, masks
-
-
 def _chunk_step(batch_size, timing, mesh) -> int:
     step = batch_size if timing == "batched" else 1
     return step * mesh.size if mesh is not None else step  # batch_size scenes per device
@@ -141,37 +134,35 @@ def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, policy, mesh)
     return distributed.place(args, mesh, EPISODE_AXES) if mesh is not None else args
 
 
-def _precompile(chosen, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size, timing,
-                mesh, workers) -> dict:
-    """Compile every method's episode program at once (precompile_episodes) -> seconds each."""
-    step, jobs = _chunk_step(batch_size, timing, mesh), []
+def _precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, workers) -> dict:
+    """Compile every method's episode program at once (precompile_episodes) -> seconds each.
+    nets_of: method name -> (Scorer, variables)."""
+    jobs = []
     for m in chosen:
-        scorer, variables, boxes, masks = _method_inputs(m, tasks, cfg, nets, allow_untrained)
-        args = _chunk_args(0, step, len(tasks), keys, scenes, boxes, masks, variables, m.policy,
+        scorer, variables = nets_of[m.name]
+        args = _chunk_args(0, step, len(keys), keys, scenes, boxes, masks, variables, m.policy,
                            mesh)
         jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
-    seconds = precompile_episodes(jobs, workers)
-    return {m.name: s for m, s in zip(chosen, seconds)}
+    return {m.name: s for m, s in zip(chosen, precompile_episodes(jobs, workers))}
 
 
-def _run_method(method, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size, timing,
-                robot, bar, mesh=None):
-    scorer, variables, boxes, masks = _method_inputs(method, tasks, cfg, nets, allow_untrained)
+def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, robot,
+                bar, mesh=None):
     n, out, compile_s = len(tasks), [], 0.0
+    vmapped = _vmapped(step, mesh)
     v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
-    step = _chunk_step(batch_size, timing, mesh)
     for a in range(0, n, step):
         real = min(step, n - a)
         args = _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, method.policy,
                            mesh)
-        exe, cs = compiled_episode(_vmapped(step, mesh), scorer, cfg, args, mesh)
+        exe, cs = compiled_episode(vmapped, scorer, cfg, args, mesh)
         compile_s += cs
         t0 = time.perf_counter()
         rec = distributed.to_host(jax.block_until_ready(exe(*args)))
         per = (time.perf_counter() - t0) / real
         for j in range(real):
             i = a + j
-            one = _take(rec, j) if _vmapped(step, mesh) else rec
+            one = _take(rec, j) if vmapped else rec
             t = tasks[i]
             res = result_from_record(one, v0s[i], method.name, t.prompt, robot,
                                      planning_seconds=per, parse_seconds=t.parse_seconds)
@@ -197,7 +188,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     "episode" (see the module doc); progress: tqdm bars; devices / mesh: split each batched
     call's scenes over a device mesh (batch_size scenes per device; "batched" timing only);
     compile_workers: threads that compile the methods' programs before the first episode
-    (default: one per program up to the CPU count; 1 = one after the other). The table equals the 1-device table with the same batch_size, timings aside.
+    (default: one per program up to the CPU count; 1 = one after the other).
+    The table equals the 1-device table with the same batch_size, timings aside.
     """
     mesh = distributed.resolve_mesh(devices, mesh)
     if mesh is not None and timing == "episode":
@@ -215,6 +207,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
         raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     if timing not in TIMINGS:
         raise ValueError(f"timing must be one of {TIMINGS}, got {timing!r}")
+    if compile_workers is not None and (not isinstance(compile_workers, (int, np.integer))
+                                        or compile_workers < 1):
+        raise ValueError(f"compile_workers must be a positive integer, got {compile_workers!r}")
     cfg = SensingConfig() if cfg is None else cfg
     scene_cfg = SceneConfig() if scene_cfg is None else scene_cfg
     batch_size = min(int(batch_size), int(n_scenes))
@@ -222,15 +217,17 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     scenes = sample_scenes(k_scene, scene_cfg, int(n_scenes))
     tasks = make_tasks(k_prompt, scenes, int(n_scenes), cfg.grid, backend)
     keys = jax.random.split(k_ep, int(n_scenes))
-    if compile_workers is not None and (not isinstance(compile_workers, (int, np.integer))
-                                        or compile_workers < 1):
-        raise ValueError(f"compile_workers must be a positive integer, got {compile_workers!r}")
+    boxes = jnp.stack([t.roi.box for t in tasks])
+    masks = jnp.stack([jnp.asarray(t.roi.mask) for t in tasks])
+    nets_of = {m.name: methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
+               for m in chosen}
+    step = _chunk_step(batch_size, timing, mesh)
     if progress:
         print(f"compiling the episode programs of {len(chosen)} methods ...", file=sys.stderr,
               flush=True)
     t0 = time.perf_counter()
-    compile_s = _precompile(chosen, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size,
-                            timing, mesh, compile_workers)
+    compile_s = _precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
+                            compile_workers)
     compile_wall = time.perf_counter() - t0
     episodes = []
     bar = None
@@ -240,8 +237,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     for m in chosen:
         if bar is not None:
             bar.set_postfix(method=m.name)
-        rows, late = _run_method(m, scenes, tasks, keys, cfg, nets, allow_untrained, batch_size,
-                                 timing, robot, bar, mesh)
+        rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks, cfg,
+                                 step, robot, bar, mesh)
         compile_s[m.name] += late  # only a chunk shape the precompile did not see
         episodes += rows
     if bar is not None:

@@ -4,7 +4,7 @@ Each ``score_fn(views (B, 6)) -> (B,)`` is built for ONE belief of ONE scene at 
 (Alg. 2 line 7) and handed to ``gmm_mpc``; higher is better.
 
 * "roi" / "scene": the learned nets. The 3D-CNN trunk runs once per decision on (S^t, S_ROI)
-  (``nets.viewpoint_scorer``) and every candidate goes through the small head only.
+  (``predict.viewpoint_scorer``) and every candidate goes through the small head only.
 * "ig": classic volumetric information gain -- the number of distinct unknown ROI voxels a
   candidate would see, by marching its camera rays (a low-resolution camera, ``ig_cam``)
   through the current labels: free voxels let a ray pass; unknown, occupied and outside-the-
@@ -27,7 +27,7 @@ from flax import struct
 from lgas_jax._src import render as render_lib
 from lgas_jax._src.blocking import slab_intersect
 from lgas_jax._src.camera import camera_rays
-from lgas_jax._src.nets import viewpoint_scorer
+from lgas_jax._src.predict import viewpoint_scorer
 from lgas_jax._src.voxels import FREE, UNKNOWN, VoxelState, coverage, integrate
 
 SCORER_KINDS = ("roi", "scene", "ig", "oracle", "random")

@@ -1,6 +1,7 @@
 """Wall time of one ``lgas evaluate`` process by phase: imports, setup (scenes, prompts,
 weights; the backend starts here), compile, episodes, writing the results, and the rest
-(interpreter start and exit are outside: compare with the process's own wall time).
+(interpreter start and exit are outside: compare with the process's own wall time), and each
+program's tracing + lowering seconds (lowering_s: inside compile, one after the other).
 Run: python bench/eval_phases.py --out FILE.json -- [lgas evaluate arguments]
 """
 
@@ -22,10 +23,19 @@ def main():
         argv = argv[argv.index("--out") + 2:]
     argv = argv[1:] if argv[:1] == ["--"] else argv
     from lgas_jax._src import cli
-    from lgas_jax._src.pipeline import report
+    from lgas_jax._src.pipeline import report, runner
 
     t_import = time.perf_counter() - T0
-    seen = {}
+    seen, lowering = {}, []
+    lower = runner._lower
+
+    def timed_lower(*a, **k):  # tracing + lowering, Python under the GIL
+        t = time.perf_counter()
+        out = lower(*a, **k)
+        lowering.append(time.perf_counter() - t)
+        return out
+
+    runner._lower = timed_lower
     write = report.write_results
 
     def timed_write(res, *a, **k):
@@ -43,6 +53,7 @@ def main():
     known = sum(v for v in phases.values() if v is not None)
     result = dict(benchmark="eval_phases", argv=argv, returncode=rc, in_process_s=total,
                   phases_s=phases, other_s=total - known,
+                  lowering_s=lowering, xla_options=seen.get("xla_options"),
                   device=seen.get("device"), jax=seen.get("jax"))
     print(json.dumps(result, indent=1))
     if out:

@@ -146,7 +146,7 @@ def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, policy, mesh)
 
 
 def _precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, workers,
-                longest_first: bool = True) -> dict:
+                longest_first: bool = True, options: dict | None = None) -> dict:
     """Compile every method's episode program at once (precompile_episodes) -> seconds each.
     nets_of: method name -> (Scorer, variables)."""
     jobs = []
@@ -155,11 +155,12 @@ def _precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, wo
         args = _chunk_args(0, step, len(keys), keys, scenes, boxes, masks, variables, m.policy,
                            mesh)
         jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
-    return {m.name: s for m, s in zip(chosen, precompile_episodes(jobs, workers, longest_first))}
+    return {m.name: s for m, s in zip(chosen, precompile_episodes(jobs, workers, longest_first,
+                                                                  options))}
 
 
 def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, robot,
-                bar, mesh=None):
+                bar, mesh=None, options=None):
     n, out, compile_s = len(tasks), [], 0.0
     vmapped = _vmapped(step, mesh)
     v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
@@ -167,7 +168,7 @@ def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cf
         real = min(step, n - a)
         args = _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, method.policy,
                            mesh)
-        exe, cs = compiled_episode(vmapped, scorer, cfg, args, mesh)
+        exe, cs = compiled_episode(vmapped, scorer, cfg, args, mesh, options)
         compile_s += cs
         t0 = time.perf_counter()
         rec = distributed.to_host(jax.block_until_ready(exe(*args)))
@@ -190,7 +191,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
              timing: str = "batched",
              robot: RobotTimeModel = ROBOT, progress: bool = True,
              backend: str = "auto", devices: int | None = None, mesh=None,
-             compile_workers: int | None = None) -> EvalResult:
+             compile_workers: int | None = None, xla_options: dict | None = None
+             ) -> EvalResult:
     """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
 
     key: PRNG key (same key, same table up to timings); methods: registry names (default all);
@@ -200,7 +202,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     "episode" (see the module doc); progress: tqdm bars; devices / mesh: split each batched
     call's scenes over a device mesh (batch_size scenes per device; "batched" timing only);
     compile_workers: threads that compile the methods' programs before the first episode
-    (default: one per program up to the CPU count; 1 = one after the other).
+    (default: one per program up to the CPU count; 1 = one after the other); xla_options:
+    XLA compiler options of the episode programs ({name: value} as XLA_FLAGS names them
+    without the dashes, e.g. {"xla_gpu_autotune_level": "0"}; an unknown name raises).
     The table equals the 1-device table with the same batch_size, timings aside.
     """
     mesh = distributed.resolve_mesh(devices, mesh)
@@ -222,6 +226,10 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     if compile_workers is not None and (not isinstance(compile_workers, (int, np.integer))
                                         or compile_workers < 1):
         raise ValueError(f"compile_workers must be a positive integer, got {compile_workers!r}")
+    if xla_options is not None and not (isinstance(xla_options, dict) and all(
+            isinstance(k, str) for k in xla_options)):
+        raise ValueError(f"xla_options must be a dict of option names, got {xla_options!r}")
+    xla_options = dict(xla_options) if xla_options else None
     cfg = SensingConfig() if cfg is None else cfg
     scene_cfg = SceneConfig() if scene_cfg is None else scene_cfg
     batch_size = min(int(batch_size), int(n_scenes))
@@ -244,7 +252,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     t0 = time.perf_counter()
     setup_wall = t0 - t_setup  # scenes, prompts parsed and grounded, weights
     compile_s = _precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
-                            compile_workers)
+                            compile_workers, options=xla_options)
     compile_wall = time.perf_counter() - t0
     t0 = time.perf_counter()
     episodes = []
@@ -256,7 +264,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
         if bar is not None:
             bar.set_postfix(method=m.name)
         rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks, cfg,
-                                 step, robot, bar, mesh)
+                                 step, robot, bar, mesh, xla_options)
         compile_s[m.name] += late  # only a chunk shape the precompile did not see
         episodes += rows
     if bar is not None:
@@ -269,7 +277,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                     prompt_mismatch=int(sum(not t.prompt_ok for t in tasks)),
                     device=jax.devices()[0].platform, jax=jax.__version__,
                     setup_wall_seconds=setup_wall, compile_wall_seconds=compile_wall,
-                    episodes_wall_seconds=episodes_wall)
+                    episodes_wall_seconds=episodes_wall, xla_options=xla_options or {})
     rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])
             for m in chosen]
     return EvalResult(rows=rows, episodes=episodes, settings=settings, compile_seconds=compile_s)

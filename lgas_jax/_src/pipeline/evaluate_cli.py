@@ -45,6 +45,9 @@ def add_evaluate_args(p) -> None:
     p.add_argument("--compile-workers", type=int, default=None,
                    help="threads compiling the methods' programs at the start (default: one "
                         "per program up to the CPU count; 1 = one after the other)")
+    p.add_argument("--xla-option", action="append", default=[], metavar="NAME=VALUE",
+                   help="an XLA compiler option of the episode programs, repeatable (e.g. "
+                        "xla_gpu_autotune_level=0: see BENCHMARKS.md)")
     p.add_argument("--devices", type=int, default=None,
                    help="split each batch of scenes over N devices (batch-size per device)")
     p.add_argument("--trunk-dtype", choices=("float32", "bfloat16"), default="float32",
@@ -83,6 +86,18 @@ def config_from_args(args) -> SensingConfig:
     return cfg
 
 
+def xla_options_from_args(items) -> dict:
+    """{"name": "value"} of repeated --xla-option NAME=VALUE (leading dashes dropped)."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        name = name.strip().lstrip("-")
+        if not sep or not name or not value.strip():
+            raise ValueError(f"--xla-option wants NAME=VALUE, got {item!r}")
+        out[name] = value.strip()
+    return out
+
+
 def _methods_from_args(text: str):
     if text == "all":
         return None
@@ -103,7 +118,8 @@ def cmd_evaluate(args, command: str | None = None) -> int:
                    _methods_from_args(args.methods), cfg=cfg, batch_size=args.batch_size,
                    timing=args.timing, allow_untrained=args.allow_untrained,
                    progress=not args.no_progress, devices=args.devices,
-                   compile_workers=args.compile_workers)
+                   compile_workers=args.compile_workers,
+                   xla_options=xla_options_from_args(getattr(args, "xla_option", [])))
     res.settings.update(seed=args.seed, preset=args.preset, devices=args.devices)
     paths = report.write_results(res, args.out, command=command)
     print(report.markdown_table(res))

@@ -42,9 +42,9 @@ _COMPILED: dict = {}
 EPISODE_AXES = (0, 0, 0, 0, None, None)
 
 
-def _signature(batched, scorer, cfg, args, mesh):
+def _signature(batched, scorer, cfg, args, mesh, options=None):
     leaves, tree = jax.tree_util.tree_flatten(args)
-    return (batched, scorer, cfg, tree, mesh,
+    return (batched, scorer, cfg, tree, mesh, tuple(sorted((options or {}).items())),
             tuple((x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves))
 
 
@@ -57,18 +57,21 @@ def _lower(batched, scorer, cfg, args, mesh):
                                     cfg=cfg).lower(*args)
 
 
-def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, mesh=None):
+def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, mesh=None,
+                     options: dict | None = None):
     """(executable, compile seconds) of the (batched) core for these argument shapes.
 
     Compiled ahead of time and cached, so timed calls never include compilation; the compile
     seconds are 0.0 on a cache hit. mesh: a device mesh (distributed.make_mesh) splits a
-    batched call's scenes over its devices (args placed with distributed.place).
+    batched call's scenes over its devices (args placed with distributed.place). options: XLA
+    compiler options of this program (e.g. {"xla_gpu_autotune_level": "0"}; as XLA_FLAGS
+    names them, without the dashes).
     """
-    sig = _signature(batched, scorer, cfg, args, mesh)
+    sig = _signature(batched, scorer, cfg, args, mesh, options)
     if sig in _COMPILED:
         return _COMPILED[sig], 0.0
     t0 = time.perf_counter()
-    exe = _lower(batched, scorer, cfg, args, mesh).compile()
+    exe = _lower(batched, scorer, cfg, args, mesh).compile(compiler_options=options)
     _COMPILED[sig] = exe
     return exe, time.perf_counter() - t0
 
@@ -79,15 +82,16 @@ def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, me
 _COMPILE_RANK = {"oracle": 0, "roi": 1, "random": 2, "ig": 3, "scene": 4}
 
 
-def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = True
-                        ) -> list[float]:
+def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = True,
+                        options: dict | None = None) -> list[float]:
     """Compile several episode programs at once: jobs = [(batched, scorer, cfg, args, mesh)].
 
     Tracing and lowering run here one after the other (Python), the program expected to
     compile longest first (_COMPILE_RANK; longest_first=False: in the jobs' order); each XLA
     compilation, which releases the GIL, starts in a worker thread as soon as its program is
     lowered (workers: default one per program, at most os.cpu_count()). The executables land
-    in the cache that ``compiled_episode`` reads. Returns each job's seconds (its lowering +
+    in the cache that ``compiled_episode`` reads (options: as there, for every job).
+    Returns each job's seconds (its lowering +
     its own compile; 0.0 for a program already compiled or repeated in ``jobs``); their sum
     exceeds the wall.
     """
@@ -96,7 +100,7 @@ def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = 
 
     seconds, first = [0.0] * len(jobs), {}
     for i, job in enumerate(jobs):  # the first job of each program not compiled yet
-        sig = _signature(*job)
+        sig = _signature(*job, options)
         if sig not in _COMPILED:
             first.setdefault(sig, i)
     if not first:
@@ -104,7 +108,7 @@ def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = 
 
     def build(lowered):
         t0 = time.perf_counter()
-        return lowered.compile(), time.perf_counter() - t0
+        return lowered.compile(compiler_options=options), time.perf_counter() - t0
 
     with ThreadPoolExecutor(max_workers=workers or min(len(first), os.cpu_count() or 1)) as pool:
         futures = []

@@ -100,6 +100,32 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
                                                   if e["method"] == "Random"]
 
 
+def test_xla_options_compile_their_own_program(result, nets):
+    # an option that does not apply on this backend (GPU autotuning) gives the same episodes;
+    # the program is compiled anew (options are part of the executable cache key) and recorded
+    opts = {"xla_gpu_autotune_level": "0"}
+    again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
+                     progress=False, xla_options=opts)
+    strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
+    assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
+                                                  if e["method"] == "Random"]
+    assert again.compile_seconds["Random"] > 0 and again.settings["xla_options"] == opts
+    assert result.settings["xla_options"] == {}
+    with pytest.raises(ValueError, match="xla_no_such_option"):
+        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, progress=False,
+                 xla_options={"xla_no_such_option": "1"})
+
+
+def test_xla_option_arguments():
+    from lgas_jax._src.pipeline.evaluate_cli import xla_options_from_args
+
+    assert xla_options_from_args(["xla_gpu_autotune_level=0", "--xla_a = b"]) == {
+        "xla_gpu_autotune_level": "0", "xla_a": "b"}
+    for bad in ("xla_gpu_autotune_level", "=0", "xla_x="):
+        with pytest.raises(ValueError, match="NAME=VALUE"):
+            xla_options_from_args([bad])
+
+
 def test_write_results(result, tmp_path):
     paths = report.write_results(result, tmp_path, command="lgas evaluate --n-scenes 3")
     names = sorted(os.path.basename(p) for p in paths)
@@ -184,7 +210,7 @@ def test_precompile_lowers_longest_compile_first(monkeypatch):
         def __init__(self, kind):
             self.kind = kind
 
-        def compile(self):
+        def compile(self, compiler_options=None):
             return f"exe-{self.kind}"
 
     def lower(batched, scorer, cfg, args, mesh):

@@ -30,8 +30,9 @@ from lgas_jax._src.pipeline import report
 from lgas_jax._src.pipeline.config import SensingConfig
 from lgas_jax._src.pipeline.result import result_from_record
 from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
-from lgas_jax._src.pipeline.runner import (EPISODE_AXES, compiled_episode, episode_args,
-                                           ground_prompt, precompile_episodes)
+from lgas_jax._src.pipeline.runner import (EPISODE_AXES, check_compiler_options,
+                                           compiled_episode, episode_args, ground_prompt,
+                                           precompile_episodes)
 from lgas_jax._src.scene import SceneConfig, sample_scenes
 from lgas_jax._src.views import initial_viewpoint
 
@@ -226,10 +227,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     if compile_workers is not None and (not isinstance(compile_workers, (int, np.integer))
                                         or compile_workers < 1):
         raise ValueError(f"compile_workers must be a positive integer, got {compile_workers!r}")
-    if xla_options is not None and not (isinstance(xla_options, dict) and all(
-            isinstance(k, str) for k in xla_options)):
-        raise ValueError(f"xla_options must be a dict of option names, got {xla_options!r}")
-    xla_options = dict(xla_options) if xla_options else None
+    xla_options = check_compiler_options(xla_options)
     cfg = SensingConfig() if cfg is None else cfg
     scene_cfg = SceneConfig() if scene_cfg is None else scene_cfg
     batch_size = min(int(batch_size), int(n_scenes))

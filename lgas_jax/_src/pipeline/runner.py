@@ -76,6 +76,22 @@ def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, me
     return exe, time.perf_counter() - t0
 
 
+def check_compiler_options(options: dict | None) -> dict | None:
+    """options (XLA compiler options, {name: value}) or None; ValueError naming a bad one.
+
+    Compiles a one-operation program with them, so a typo fails before minutes of compiling.
+    """
+    if not options:
+        return None
+    if not isinstance(options, dict) or not all(isinstance(k, str) for k in options):
+        raise ValueError(f"XLA options must be a dict of option names, got {options!r}")
+    try:
+        jax.jit(jnp.negative).lower(jnp.float32(0)).compile(compiler_options=dict(options))
+    except Exception as e:  # XLA's INVALID_ARGUMENT names the option it rejects
+        raise ValueError(f"bad XLA compiler option in {options}: {e}") from None
+    return dict(options)
+
+
 # Lowering order of precompile_episodes, longest XLA compile first so that it starts first:
 # first-call compile seconds per scorer kind, H100, batches of 100 (results/gpu_eval/run.json):
 # oracle 23.1, roi 21.7, random 17.4, ig 16.4, scene 16.3

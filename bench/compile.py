@@ -1,7 +1,7 @@
 """Compile time of the full evaluation's episode programs (one per distinct scorer).
 
 ``lgas evaluate`` compiles every method's program before its first episode
-(``runner.precompile_episodes``): the programs are traced one after the other and XLA compiles
+(``runner.start_precompile``): the programs are traced one after the other and XLA compiles
 them in worker threads, the longest compile first. This times that step for each ``--workers``
 count and lowering order in one process (each from scratch: the in-process executable cache
 and JAX's caches cleared, no persistent cache), the first being the named reference (1 = one
@@ -59,8 +59,8 @@ def main():
         runner._COMPILED.clear()
         jax.clear_caches()
         t0 = time.perf_counter()
-        sec = ev._precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, batch, None,
-                             w or None, longest_first=not given)
+        sec = ev._start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, batch,
+                                   None, w or None, longest_first=not given)()
         runs.append(dict(workers=w or min(programs, os.cpu_count() or 1),
                          order="methods" if given else "longest_first",
                          wall_s=time.perf_counter() - t0, per_method_s=sec))

@@ -1,5 +1,6 @@
-"""Wall time of one ``lgas evaluate`` process by phase: imports, setup (scenes, prompts,
-weights; the backend starts here), compile, episodes, writing the results, and the rest
+"""Wall time of one ``lgas evaluate`` process by phase: imports, startup (setup -- scenes,
+prompts, weights; the backend starts here -- and compile, which overlap; both are recorded
+too), episodes, writing the results, and the rest
 (interpreter start and exit are outside: compare with the process's own wall time), and each
 program's tracing + lowering seconds (lowering_s: inside compile, one after the other).
 Run: python bench/eval_phases.py --out FILE.json -- [lgas evaluate arguments]
@@ -47,10 +48,13 @@ def main():
     report.write_results = timed_write
     rc = cli.main(["evaluate"] + argv)
     total = time.perf_counter() - T0
-    phases = dict(imports=t_import, setup=seen.get("setup_wall_seconds"),
-                  compile=seen.get("compile_wall_seconds"),
+    # setup and compile overlap (the programs compile while the scenes are made): their
+    # wall together is the startup
+    phases = dict(imports=t_import, startup=seen.get("startup_wall_seconds"),
                   episodes=seen.get("episodes_wall_seconds"), write=seen.get("write_s"))
     known = sum(v for v in phases.values() if v is not None)
+    phases.update(setup=seen.get("setup_wall_seconds"),
+                  compile=seen.get("compile_wall_seconds"))
     result = dict(benchmark="eval_phases", argv=argv, returncode=rc, in_process_s=total,
                   phases_s=phases, other_s=total - known,
                   lowering_s=lowering, xla_options=seen.get("xla_options"),

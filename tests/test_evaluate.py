@@ -61,6 +61,12 @@ def test_rows_and_episodes(result):
     assert result.settings["prompt_mismatch"] == sum(
         not e["prompt_ok"] for e in result.episodes if e["method"] == "ours")
     assert set(result.compile_seconds) == {"ours", "Random"}
+    # the programs were compiled from the inputs' shapes while the inputs were made: the real
+    # chunks hit those executables (no compile after the first episode)
+    assert result.settings["late_compile_seconds"] == 0.0
+    assert all(result.compile_seconds[m] > 0 for m in ("ours", "Random"))
+    st = result.settings
+    assert st["startup_wall_seconds"] >= max(st["setup_wall_seconds"], st["compile_wall_seconds"])
 
 
 def test_same_key_same_table_and_episode_timing_agrees(result, nets):

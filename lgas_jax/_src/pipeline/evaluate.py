@@ -32,7 +32,7 @@ from lgas_jax._src.pipeline.result import result_from_record
 from lgas_jax._src.pipeline.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.pipeline.runner import (EPISODE_AXES, check_compiler_options,
                                            compiled_episode, episode_args, ground_prompt,
-                                           precompile_episodes)
+                                           start_precompile)
 from lgas_jax._src.scene import SceneConfig, sample_scenes
 from lgas_jax._src.views import initial_viewpoint
 
@@ -146,18 +146,31 @@ def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, policy, mesh)
     return distributed.place(args, mesh, EPISODE_AXES) if mesh is not None else args
 
 
-def _precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, workers,
-                longest_first: bool = True, options: dict | None = None) -> dict:
-    """Compile every method's episode program at once (precompile_episodes) -> seconds each.
-    nets_of: method name -> (Scorer, variables)."""
-    jobs = []
+def _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, workers,
+                      longest_first: bool = True, options: dict | None = None):
+    """Start compiling every method's episode program (runner.start_precompile) -> ``wait()``,
+    which returns {method name: seconds}. nets_of: method name -> (Scorer, variables); scenes,
+    boxes and masks may be abstract (ShapeDtypeStruct leaves) when mesh is None."""
+    n, jobs = len(keys), []
     for m in chosen:
         scorer, variables = nets_of[m.name]
-        args = _chunk_args(0, step, len(keys), keys, scenes, boxes, masks, variables, m.policy,
-                           mesh)
+
+        def chunk(keys, scenes, boxes, masks, variables=variables, policy=m.policy):
+            return _chunk_args(0, step, n, keys, scenes, boxes, masks, variables, policy, mesh)
+
+        args = chunk(keys, scenes, boxes, masks) if mesh is not None else jax.eval_shape(
+            chunk, keys, scenes, boxes, masks)
         jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
-    return {m.name: s for m, s in zip(chosen, precompile_episodes(jobs, workers, longest_first,
-                                                                  options))}
+    wait = start_precompile(jobs, workers, longest_first, options)
+    return lambda: {m.name: s for m, s in zip(chosen, wait())}
+
+
+def _abstract_inputs(k_scene, scene_cfg, n: int, grid):
+    """Shapes of the scenes and of the stacked ROI boxes (n, 2, 3) and masks (n, X, Y, Z) that
+    ``evaluate`` prepares: enough to compile the episode programs meanwhile."""
+    scenes = jax.eval_shape(lambda k: sample_scenes(k, scene_cfg, n), k_scene)
+    return (scenes, jax.ShapeDtypeStruct((n, 2, 3), jnp.float32),
+            jax.ShapeDtypeStruct((n, *grid.shape), jnp.bool_))
 
 
 def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, robot,
@@ -231,29 +244,43 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     cfg = SensingConfig() if cfg is None else cfg
     scene_cfg = SceneConfig() if scene_cfg is None else scene_cfg
     batch_size = min(int(batch_size), int(n_scenes))
-    t_setup = time.perf_counter()
+    n = int(n_scenes)
+    t_start = time.perf_counter()
     k_scene, k_prompt, k_ep = jax.random.split(key, 3)
-    scenes = sample_scenes(k_scene, scene_cfg, int(n_scenes))
-    host = _host_device()  # None: the default device
-    with jax.default_device(host):  # per-scene small programs, each a sync on an accelerator
-        tasks = make_tasks(jax.device_put(k_prompt, host), jax.device_put(scenes, host),
-                           int(n_scenes), cfg.grid, backend)
-    keys = jax.random.split(k_ep, int(n_scenes))
-    boxes = jnp.asarray(np.stack([np.asarray(t.roi.box) for t in tasks]))
-    masks = jnp.asarray(np.stack([np.asarray(t.roi.mask) for t in tasks]))
+    keys = jax.random.split(k_ep, n)
     nets_of = {m.name: methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
-               for m in chosen}
+               for m in chosen}  # the weights
     step = _chunk_step(batch_size, timing, mesh)
     if progress:
         print(f"compiling the episode programs of {len(chosen)} methods ...", file=sys.stderr,
               flush=True)
+    # The programs need only the inputs' shapes: without a mesh (whose arrays must be placed
+    # first) they compile in threads while the scenes, prompts and ROIs are made below.
+    t_compile = time.perf_counter()
+    wait = None
+    if mesh is None:
+        a_scenes, a_boxes, a_masks = _abstract_inputs(k_scene, scene_cfg, n, cfg.grid)
+        wait = _start_precompile(chosen, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
+                                 mesh, compile_workers, options=xla_options)
+    t_data = time.perf_counter()
+    scenes = sample_scenes(k_scene, scene_cfg, n)
+    host = _host_device()  # None: the default device
+    with jax.default_device(host):  # per-scene small programs, each a sync on an accelerator
+        tasks = make_tasks(jax.device_put(k_prompt, host), jax.device_put(scenes, host), n,
+                           cfg.grid, backend)
+    boxes = jnp.asarray(np.stack([np.asarray(t.roi.box) for t in tasks]), jnp.float32)
+    masks = jnp.asarray(np.stack([np.asarray(t.roi.mask) for t in tasks]), jnp.bool_)
+    # scenes, prompts and ROIs, weights (lowering the programs excluded)
+    setup_wall = (t_compile - t_start) + (time.perf_counter() - t_data)
+    if wait is None:
+        wait = _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
+                                 compile_workers, options=xla_options)
+    compile_s = wait()
     t0 = time.perf_counter()
-    setup_wall = t0 - t_setup  # scenes, prompts parsed and grounded, weights
-    compile_s = _precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
-                            compile_workers, options=xla_options)
-    compile_wall = time.perf_counter() - t0
+    compile_wall = t0 - t_compile  # first lowering to last executable, overlapping the setup
+    startup_wall = t0 - t_start
     t0 = time.perf_counter()
-    episodes = []
+    episodes, late_compile = [], 0.0
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -264,6 +291,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
         rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks, cfg,
                                  step, robot, bar, mesh, xla_options)
         compile_s[m.name] += late  # only a chunk shape the precompile did not see
+        late_compile += late
         episodes += rows
     if bar is not None:
         bar.close()
@@ -275,7 +303,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                     prompt_mismatch=int(sum(not t.prompt_ok for t in tasks)),
                     device=jax.devices()[0].platform, jax=jax.__version__,
                     setup_wall_seconds=setup_wall, compile_wall_seconds=compile_wall,
-                    episodes_wall_seconds=episodes_wall, xla_options=xla_options or {})
+                    startup_wall_seconds=startup_wall, episodes_wall_seconds=episodes_wall,
+                    late_compile_seconds=late_compile, xla_options=xla_options or {})
     rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])
             for m in chosen]
     return EvalResult(rows=rows, episodes=episodes, settings=settings, compile_seconds=compile_s)

@@ -124,8 +124,9 @@ def cmd_evaluate(args, command: str | None = None) -> int:
     paths = report.write_results(res, args.out, command=command)
     print(report.markdown_table(res))
     st = res.settings
-    print(f"wall time: setup {st['setup_wall_seconds']:.1f} s (scenes, prompts, weights), "
-          f"compile {st['compile_wall_seconds']:.1f} s, episodes "
+    print(f"wall time: {st['startup_wall_seconds']:.1f} s before the first episode (setup "
+          f"{st['setup_wall_seconds']:.1f} s: scenes, prompts, weights; compile "
+          f"{st['compile_wall_seconds']:.1f} s; they overlap), episodes "
           f"{st['episodes_wall_seconds']:.1f} s")
     print("wrote " + ", ".join(paths))
     return 0

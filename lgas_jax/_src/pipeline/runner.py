@@ -1,8 +1,9 @@
 """The Python edge of the episode (episode.py): its compiled programs and ``run_episode``.
 
 ``compiled_episode`` compiles the (vmapped) core ahead of time and caches the executable per
-argument shapes, so timed calls never include compilation; ``precompile_episodes`` compiles
-several programs at once (evaluate.py: every method before the first episode).
+argument shapes, so timed calls never include compilation; ``start_precompile`` compiles
+several programs at once in the background (evaluate.py: every method's, while it prepares the
+scenes and prompts).
 ``run_episode`` runs ONE scene from a prompt: prompt -> ROI (§III-B), the jitted core, timing,
 modelled robot time, and the images the user sees, re-rendered from the record.
 """
@@ -98,18 +99,20 @@ def check_compiler_options(options: dict | None) -> dict | None:
 _COMPILE_RANK = {"oracle": 0, "roi": 1, "random": 2, "ig": 3, "scene": 4}
 
 
-def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = True,
-                        options: dict | None = None) -> list[float]:
-    """Compile several episode programs at once: jobs = [(batched, scorer, cfg, args, mesh)].
+def start_precompile(jobs, workers: int | None = None, longest_first: bool = True,
+                     options: dict | None = None):
+    """Start compiling several episode programs: jobs = [(batched, scorer, cfg, args, mesh)];
+    returns ``wait()``, which blocks until all are compiled and returns each job's seconds.
 
-    Tracing and lowering run here one after the other (Python), the program expected to
-    compile longest first (_COMPILE_RANK; longest_first=False: in the jobs' order); each XLA
-    compilation, which releases the GIL, starts in a worker thread as soon as its program is
-    lowered (workers: default one per program, at most os.cpu_count()). The executables land
-    in the cache that ``compiled_episode`` reads (options: as there, for every job).
-    Returns each job's seconds (its lowering +
-    its own compile; 0.0 for a program already compiled or repeated in ``jobs``); their sum
-    exceeds the wall.
+    args may be abstract (jax.ShapeDtypeStruct leaves): only shapes and dtypes are needed, so
+    a caller can start compiling before its data exist and prepare them meanwhile. Tracing and
+    lowering run here, one after the other (Python), the program expected to compile longest
+    first (_COMPILE_RANK; longest_first=False: in the jobs' order); each XLA compilation,
+    which releases the GIL, runs in a worker thread as soon as its program is lowered
+    (workers: default one per program, at most os.cpu_count()). The executables land in the
+    cache that ``compiled_episode`` reads (options: as there, for every job). A job's seconds
+    are its lowering + its own compile (0.0 for a program already compiled or repeated in
+    ``jobs``); their sum exceeds the wall.
     """
     import os
     from concurrent.futures import ThreadPoolExecutor
@@ -120,24 +123,38 @@ def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = 
         if sig not in _COMPILED:
             first.setdefault(sig, i)
     if not first:
-        return seconds
+        return lambda: seconds
 
     def build(lowered):
         t0 = time.perf_counter()
         return lowered.compile(compiler_options=options), time.perf_counter() - t0
 
-    with ThreadPoolExecutor(max_workers=workers or min(len(first), os.cpu_count() or 1)) as pool:
-        futures = []
+    pool = ThreadPoolExecutor(max_workers=workers or min(len(first), os.cpu_count() or 1))
+    futures = []
+    try:
         order = sorted(first.items(), key=lambda kv: _COMPILE_RANK.get(jobs[kv[1]][1].kind, 0)
                        ) if longest_first else first.items()
         for sig, i in order:
             t0 = time.perf_counter()
             lowered = _lower(*jobs[i])
             futures.append((i, sig, time.perf_counter() - t0, pool.submit(build, lowered)))
+    finally:
+        pool.shutdown(wait=False)  # the submitted compiles run on; wait() collects them
+
+    def wait() -> list[float]:
         for i, sig, lower_s, fut in futures:
             _COMPILED[sig], compile_s = fut.result()
             seconds[i] = lower_s + compile_s
-    return seconds
+        return seconds
+
+    return wait
+
+
+def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = True,
+                        options: dict | None = None) -> list[float]:
+    """Compile several episode programs at once (``start_precompile`` and wait): each job's
+    seconds, its lowering + its own compile."""
+    return start_precompile(jobs, workers, longest_first, options)()
 
 
 def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):

@@ -31,7 +31,9 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, h
     ok = off < n
     off = jnp.minimum(off, n - 1)  # the tail's extra lanes redo the last voxel, stored masked
     ix, iy, iz = off // (ny * nz), (off // nz) % ny, off % nz
-    p = params_ref[b, :]  # rotation (9, row-major), position (3), grid origin (3)
+    # rotation (9, row-major), position (3), grid origin (3), one pad: scalar loads, since
+    # Triton wants power-of-2 vector shapes
+    p = [params_ref[b, j] for j in range(15)]
     centre = [p[12 + a] + (i.astype(jnp.float32) + 0.5) * voxel - p[9 + a]
               for a, i in enumerate((ix, iy, iz))]
     x, y, z = centre
@@ -61,7 +63,8 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
     bsz, *shape = states.labels.shape
     n = shape[0] * shape[1] * shape[2]
     rot = jax.vmap(look_at_rotation)(jnp.asarray(views, jnp.float32))
-    params = jnp.concatenate([rot.reshape(bsz, 9), views[:, :3], states.origin], 1)
+    params = jnp.concatenate([rot.reshape(bsz, 9), views[:, :3], states.origin,
+                              jnp.zeros((bsz, 1), jnp.float32)], 1)  # (B, 16)
     hw = depths.shape[1:]
     kernel = functools.partial(_kernel, shape=tuple(shape), voxel=states.voxel,
                                intr=cam.intrinsics, hw=hw)

@@ -21,6 +21,14 @@ from lgas_jax._src.camera import look_at_rotation
 BLOCK = 1024
 
 
+def _round_half_even(x):
+    """jnp.round (half to even), which Pallas Triton does not lower; x - floor(x) is exact."""
+    fl = jnp.floor(x)
+    frac = x - fl
+    odd = (fl - 2.0 * jnp.floor(fl * 0.5)) == 1.0
+    return fl + jnp.where((frac > 0.5) | ((frac == 0.5) & odd), 1.0, 0.0)
+
+
 def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, hw):
     b, blk = pl.program_id(0), pl.program_id(1)
     nx, ny, nz = shape
@@ -30,7 +38,9 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, h
     off = blk * BLOCK + jnp.arange(BLOCK, dtype=jnp.int32)
     ok = off < n
     off = jnp.minimum(off, n - 1)  # the tail's extra lanes redo the last voxel, stored masked
-    ix, iy, iz = off // (ny * nz), (off // nz) % ny, off % nz
+    # off >= 0: truncating lax.div/rem equal // and % (and lower to Triton without sign)
+    ix, iy, iz = (jax.lax.div(off, ny * nz), jax.lax.rem(jax.lax.div(off, nz), ny),
+                  jax.lax.rem(off, nz))
     # rotation (9, row-major), position (3), grid origin (3), one pad: scalar loads, since
     # Triton wants power-of-2 vector shapes
     p = [params_ref[b, j] for j in range(15)]
@@ -39,8 +49,8 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, h
     x, y, z = centre
     pcx, pcy, z = (x * p[c] + y * p[3 + c] + z * p[6 + c] for c in range(3))
     zs = jnp.where(z > 1e-6, z, 1e-6)
-    ui = jnp.round(fx * pcx / zs + cx).astype(jnp.int32)
-    vi = jnp.round(fy * pcy / zs + cy).astype(jnp.int32)
+    ui = _round_half_even(fx * pcx / zs + cx).astype(jnp.int32)
+    vi = _round_half_even(fy * pcy / zs + cy).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
     pix = jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
     d = depth_ref[b, pix]

@@ -9,7 +9,7 @@ second pass transpose it back and take the max with the labels (1 B written and 
 voxel). Every form must give labels identical to the shipped one; the JSON holds the times,
 the number of fusions in each optimized HLO module and the in-view fraction of voxels. On a GPU
 the Pallas kernel of integrate_pallas.py (projection, gather and label update in one pass) is
-timed too.
+timed too, at 256, 1024 and 4096 voxels a program.
 Run: python bench/integrate_forms.py [--batch 1024]
 """
 
@@ -101,7 +101,8 @@ def in_view_fraction(state, depth, view, cam):
 
 FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
          "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage}
-BATCH_FORMS = {"pallas": "integrate_pallas.integrate_batch"}  # whole-batch kernels, GPU only
+# whole-batch Pallas kernels (GPU only), by voxels per program
+BATCH_FORMS = {"pallas": 1024, "pallas_256": 256, "pallas_4096": 4096}
 
 
 def fusions(compiled) -> int:
@@ -130,8 +131,11 @@ def main():
     yzx = states.replace(labels=jnp.transpose(states.labels, (0, 2, 3, 1)))
     forms = dict(FORMS)
     if jax.default_backend() == "gpu":
+        import functools
+
         from integrate_pallas import integrate_batch
-        forms["pallas"] = integrate_batch
+        for name, block in BATCH_FORMS.items():
+            forms[name] = functools.partial(integrate_batch, block=block)
     for name, fn in forms.items():
         st = yzx if name == "yzx_storage" else states
         f = (jax.jit(fn, static_argnums=3) if name in BATCH_FORMS else

@@ -29,13 +29,13 @@ def _round_half_even(x):
     return fl + jnp.where((frac > 0.5) | ((frac == 0.5) & odd), 1.0, 0.0)
 
 
-def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, hw):
+def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, hw, block):
     b, blk = pl.program_id(0), pl.program_id(1)
     nx, ny, nz = shape
     fx, fy, cx, cy = intr
     height, width = hw
     n = nx * ny * nz
-    off = blk * BLOCK + jnp.arange(BLOCK, dtype=jnp.int32)
+    off = blk * block + jnp.arange(block, dtype=jnp.int32)
     ok = off < n
     off = jnp.minimum(off, n - 1)  # the tail's extra lanes redo the last voxel, stored masked
     # off >= 0: truncating lax.div/rem equal // and % (and lower to Triton without sign)
@@ -64,9 +64,11 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, h
     plgpu.store(out_ref.at[b, off], new, mask=ok)
 
 
-@functools.partial(jax.jit, static_argnames=("cam", "interpret"))
-def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False):
-    """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call.
+@functools.partial(jax.jit, static_argnames=("cam", "interpret", "block"))
+def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
+                    block: int = BLOCK):
+    """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
+    voxels (a power of 2) a program.
 
     states: a batch of B VoxelStates (labels (B, X, Y, Z)); depths (B, H, W); views (B, 6).
     """
@@ -77,10 +79,11 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
                               jnp.zeros((bsz, 1), jnp.float32)], 1)  # (B, 16)
     hw = depths.shape[1:]
     kernel = functools.partial(_kernel, shape=tuple(shape), voxel=states.voxel,
-                               intr=cam.intrinsics, hw=hw)
+                               intr=cam.intrinsics, hw=hw, block=block)
     out = pl.pallas_call(
-        kernel, grid=(bsz, pl.cdiv(n, BLOCK)),
+        kernel, grid=(bsz, pl.cdiv(n, block)),
         out_shape=jax.ShapeDtypeStruct((bsz, n), jnp.int8),
         input_output_aliases={2: 0}, interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=4),  # Triton, not Mosaic GPU
     )(params, depths.reshape(bsz, -1), states.labels.reshape(bsz, n))
     return states.replace(labels=out.reshape(states.labels.shape))

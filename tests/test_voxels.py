@@ -123,6 +123,33 @@ def test_invalid_grid_config(kw):
         GridConfig(**kw)
 
 
+def test_pallas_integration_kernel_lowers_for_cuda_through_triton():
+    """The Pallas kernel passes the Pallas Triton lowering for CUDA, on this CPU (jax.export
+    lowers for a platform it does not have): the two H100 runs failed there, on a (15,)
+    vector (Triton wants powers of two) and on ``round``; this would have caught both."""
+    import os
+    import sys
+
+    from jax import export
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "bench"))
+    from integrate_pallas import integrate_batch
+
+    import lgas_jax as lg
+
+    cam = lg.CameraConfig(width=64, height=36)
+    scenes = lg.sample_scenes(jax.random.PRNGKey(3), lg.SceneConfig(), 2)
+    states = jax.vmap(lg.init_grid)(scenes)
+    views = jax.vmap(lg.initial_viewpoint)(scenes)
+    depths = jnp.zeros((2, cam.height, cam.width), jnp.float32)
+    target = "__gpu$xla.gpu.triton"
+    exp = export.export(jax.jit(lambda s, d, v: integrate_batch(s, d, v, cam)),
+                        platforms=["cuda"],
+                        disabled_checks=[export.DisabledSafetyCheck.custom_call(target)])(
+        states, depths, views)
+    assert exp.mlir_module().count(f"@{target}") == 1
+
+
 def test_pallas_integration_kernel_equals_integrate():
     """The Pallas candidate of bench/integrate_pallas.py (one pass: projection, depth gather,
     label update), run in interpret mode on the CPU, gives vmap(integrate)'s labels exactly,

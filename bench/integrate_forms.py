@@ -15,6 +15,7 @@ Run: python bench/integrate_forms.py [--batch 1024]
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import sys
@@ -131,11 +132,9 @@ def main():
     yzx = states.replace(labels=jnp.transpose(states.labels, (0, 2, 3, 1)))
     forms = dict(FORMS)
     if jax.default_backend() == "gpu":
-        import functools
-
         from integrate_pallas import integrate_batch
-        for name, block in BATCH_FORMS.items():
-            forms[name] = functools.partial(integrate_batch, block=block)
+        for name, voxels_per_program in BATCH_FORMS.items():
+            forms[name] = functools.partial(integrate_batch, block=voxels_per_program)
     for name, fn in forms.items():
         st = yzx if name == "yzx_storage" else states
         f = (jax.jit(fn, static_argnums=3) if name in BATCH_FORMS else

@@ -202,7 +202,7 @@ def test_cmd_evaluate_writes_results(tmp_path):
 
 
 def test_precompile_lowers_longest_compile_first(monkeypatch):
-    """precompile_episodes lowers the program expected to compile longest first (so its XLA
+    """start_precompile lowers the program expected to compile longest first (so its XLA
     compile starts first), compiles a repeated program once, and reports seconds per job in
     the jobs' own order."""
     import collections
@@ -227,7 +227,7 @@ def test_precompile_lowers_longest_compile_first(monkeypatch):
     monkeypatch.setattr(runner, "_COMPILED", {})
     kinds = ["random", "roi", "scene", "roi", "ig", "oracle"]
     jobs = [(True, fake(k), None, (np.zeros(2),), None) for k in kinds]
-    seconds = runner.precompile_episodes(jobs, workers=2)
+    seconds = runner.start_precompile(jobs, workers=2)()
     assert lowered == ["oracle", "roi", "random", "ig", "scene"]
     assert seconds[3] == 0.0 and all(s > 0 for i, s in enumerate(seconds) if i != 3)
     assert sorted(runner._COMPILED.values()) == sorted(f"exe-{k}" for k in set(kinds))

@@ -279,7 +279,6 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     t0 = time.perf_counter()
     compile_wall = t0 - t_compile  # first lowering to last executable, overlapping the setup
     startup_wall = t0 - t_start
-    t0 = time.perf_counter()
     episodes, late_compile = [], 0.0
     bar = None
     if progress:

@@ -93,7 +93,7 @@ def check_compiler_options(options: dict | None) -> dict | None:
     return dict(options)
 
 
-# Lowering order of precompile_episodes, longest XLA compile first so that it starts first:
+# Lowering order of start_precompile, longest XLA compile first so that it starts first:
 # first-call compile seconds per scorer kind, H100, batches of 100 (results/gpu_eval/run.json):
 # oracle 23.1, roi 21.7, random 17.4, ig 16.4, scene 16.3
 _COMPILE_RANK = {"oracle": 0, "roi": 1, "random": 2, "ig": 3, "scene": 4}
@@ -148,13 +148,6 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
         return seconds
 
     return wait
-
-
-def precompile_episodes(jobs, workers: int | None = None, longest_first: bool = True,
-                        options: dict | None = None) -> list[float]:
-    """Compile several episode programs at once (``start_precompile`` and wait): each job's
-    seconds, its lowering + its own compile."""
-    return start_precompile(jobs, workers, longest_first, options)()
 
 
 def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):

@@ -205,6 +205,20 @@ def test_bench_runs_a_script(tmp_path):
     assert "blocking scores" in table and "NumPy" in table
 
 
+def test_integration_layout_study_runs_and_agrees(tmp_path):
+    """bench/integrate_forms.py end to end on a tiny batch: every layout of the integration
+    rule gives the shipped form's labels, timed (the GPU-only Pallas forms aside)."""
+    out = tmp_path / "forms.json"
+    p = subprocess.run([sys.executable, "bench/integrate_forms.py", "--batch", "2", "--repeats",
+                        "1", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    forms = json.loads(out.read_text())["forms"]
+    assert set(forms) == {"shipped", "x_fastest", "x_fastest_unfenced", "yzx_storage"}
+    for name, f in forms.items():
+        assert f["equal_to_shipped"] is True and f["median_s"] > 0, name
+
+
 def test_generate_then_train(tmp_path, capsys):
     """`lgas generate` makes a resumable dataset; `lgas train` trains on one (tiny net)."""
     data = tmp_path / "data"

@@ -41,15 +41,47 @@ def timeit(fn, repeats: int = 7, warmup: int = 1, min_time: float = 0.0) -> dict
                 max_s=max(times), repeats=len(times))
 
 
+def pipelined(fn, calls: int = 16, repeats: int = 5) -> dict:
+    """Seconds a call when ``calls`` calls of ``fn()`` (which must NOT block) are queued back to
+    back and only the last is waited for: device time without the per-call dispatch and
+    host synchronisation that ``timeit`` includes (which a sub-millisecond kernel can be
+    dominated by). Median/min over ``repeats``; one warm-up queue first."""
+    def run():
+        t = time.perf_counter()
+        for _ in range(calls):
+            out = fn()
+        block(out)
+        return (time.perf_counter() - t) / calls
+
+    run()
+    times = [run() for _ in range(repeats)]
+    return dict(median_s=statistics.median(times), min_s=min(times), calls=calls,
+                repeats=repeats)
+
+
+def sync_latency(repeats: int = 21) -> float:
+    """Median seconds of one dispatch + wait of a trivial jitted op (the per-call overhead in
+    every ``timeit`` number)."""
+    import jax.numpy as jnp
+
+    x = jnp.zeros(8, jnp.float32)
+    inc = jax.jit(lambda a: a + 1)
+    return timeit(lambda: block(inc(x)), repeats)["median_s"]
+
+
 def copy_bandwidth(nbytes: int = 1 << 29, repeats: int = 7) -> dict:
     """The device's measured memory ceiling: ``x + 1`` over ``nbytes`` of float32 (each byte
-    read once and written once), in GB/s -- the floor the bandwidth-bound kernels are held to."""
+    read once and written once), in GB/s -- the floor the bandwidth-bound kernels are held to.
+    GBps from one blocking call at a time (as ``timeit``), pipelined_GBps from calls queued
+    back to back (``pipelined``)."""
     import jax.numpy as jnp
 
     x = jnp.zeros(nbytes // 4, jnp.float32)
     add = jax.jit(lambda a: a + 1)
     t = timeit(lambda: block(add(x)), repeats)
-    return dict(bytes=nbytes, median_s=t["median_s"], GBps=2 * nbytes / t["median_s"] / 1e9)
+    q = pipelined(lambda: add(x), calls=8, repeats=3)
+    return dict(bytes=nbytes, median_s=t["median_s"], GBps=2 * nbytes / t["median_s"] / 1e9,
+                pipelined_s=q["median_s"], pipelined_GBps=2 * nbytes / q["median_s"] / 1e9)
 
 
 def parser(name: str) -> argparse.ArgumentParser:

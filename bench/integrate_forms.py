@@ -9,7 +9,7 @@ second pass transpose it back and take the max with the labels (1 B written and 
 voxel). Every form must give labels identical to the shipped one; the JSON holds the times,
 the number of fusions in each optimized HLO module and the in-view fraction of voxels. On a GPU
 the Pallas kernel of integrate_pallas.py (projection, gather and label update in one pass) is
-timed too, at 256, 1024 and 4096 voxels a program.
+timed too, at 256, 1024 and 4096 voxels a program, in storage order and with x fastest.
 Run: python bench/integrate_forms.py [--batch 1024]
 """
 
@@ -26,7 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import block, copy_bandwidth, parser, timeit, write  # noqa: E402
+from common import (block, copy_bandwidth, parser, pipelined, sync_latency,  # noqa: E402
+                    timeit, write)
 
 import lgas_jax as lg  # noqa: E402
 from lgas_jax._src import voxels as V  # noqa: E402
@@ -102,8 +103,12 @@ def in_view_fraction(state, depth, view, cam):
 
 FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
          "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage}
-# whole-batch Pallas kernels (GPU only), by voxels per program
-BATCH_FORMS = {"pallas": 1024, "pallas_256": 256, "pallas_4096": 4096}
+# whole-batch Pallas kernels (GPU only): voxels per program, visiting order, warps per program
+BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
+               "pallas_4096": dict(block=4096),
+               "pallas_x_fastest": dict(block=1024, order="yzx"),
+               "pallas_x_fastest_2048_w8": dict(block=2048, order="yzx", num_warps=8),
+               "pallas_x_fastest_256": dict(block=256, order="yzx")}
 
 
 def fusions(compiled) -> int:
@@ -127,14 +132,15 @@ def main():
     bw = copy_bandwidth()
     floor_bytes = args.batch * (2 * n_vox + 4 * cam.width * cam.height)
     floor_s = floor_bytes / (bw["GBps"] * 1e9)
+    floor_pipelined_s = floor_bytes / (bw["pipelined_GBps"] * 1e9)
     ref = None
     out = {}
     yzx = states.replace(labels=jnp.transpose(states.labels, (0, 2, 3, 1)))
     forms = dict(FORMS)
     if jax.default_backend() == "gpu":
         from integrate_pallas import integrate_batch
-        for name, voxels_per_program in BATCH_FORMS.items():
-            forms[name] = functools.partial(integrate_batch, block=voxels_per_program)
+        for name, kw in BATCH_FORMS.items():
+            forms[name] = functools.partial(integrate_batch, **kw)
     for name, fn in forms.items():
         st = yzx if name == "yzx_storage" else states
         f = (jax.jit(fn, static_argnums=3) if name in BATCH_FORMS else
@@ -156,13 +162,17 @@ def main():
         ref = labels if ref is None else ref
         t = timeit(lambda: block(compiled(st, depths, views).labels), args.repeats)
         t["first_call_s"] = compile_s  # lowering + compile (timeit's first call was warm)
+        q = pipelined(lambda: compiled(st, depths, views).labels)
         out[name] = dict(t, voxels_per_s=n_vox * args.batch / t["median_s"],
                          fraction_of_floor=floor_s / t["median_s"], fusions=fusions(compiled),
+                         pipelined_s=q["median_s"],
+                         fraction_of_floor_pipelined=floor_pipelined_s / q["median_s"],
                          equal_to_shipped=bool(np.array_equal(labels, ref)))
     write(args.out, dict(benchmark="integrate_forms", batch=args.batch,
                          grid=list(states.labels.shape[1:]), image=f"{cam.width}x{cam.height}",
                          in_view_fraction=frac, copy_bandwidth=bw, floor_bytes=floor_bytes,
-                         floor_s=floor_s, forms=out))
+                         floor_s=floor_s, floor_pipelined_s=floor_pipelined_s,
+                         sync_latency_s=sync_latency(), forms=out))
 
 
 if __name__ == "__main__":

@@ -29,18 +29,34 @@ def _round_half_even(x):
     return fl + jnp.where((frac > 0.5) | ((frac == 0.5) & odd), 1.0, 0.0)
 
 
-def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, hw, block):
+def _voxel_index(off, shape, order):
+    """Grid indices (ix, iy, iz) of the voxels at positions ``off`` in the program order:
+    "xyz" = storage order (z fastest); "yzx" = x fastest, so the lanes of a warp run along the
+    camera's depth axis, hit (nearly) the same pixel and gather it coalesced, while the z
+    neighbours in the same program still fill each label sector. off >= 0: truncating lax.div/rem
+    equal // and % (and lower to Triton without sign handling)."""
+    nx, ny, nz = shape
+    div, rem = jax.lax.div, jax.lax.rem
+    if order == "xyz":
+        return div(off, ny * nz), rem(div(off, nz), ny), rem(off, nz)
+    if order == "yzx":
+        return rem(off, nx), div(off, nx * nz), rem(div(off, nx), nz)
+    raise ValueError(f"order must be 'xyz' or 'yzx', got {order!r}")
+
+
+def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, hw, block,
+            order):
     b, blk = pl.program_id(0), pl.program_id(1)
     nx, ny, nz = shape
     fx, fy, cx, cy = intr
     height, width = hw
     n = nx * ny * nz
     off = blk * block + jnp.arange(block, dtype=jnp.int32)
-    ok = off < n
-    off = jnp.minimum(off, n - 1)  # the tail's extra lanes redo the last voxel, stored masked
-    # off >= 0: truncating lax.div/rem equal // and % (and lower to Triton without sign)
-    ix, iy, iz = (jax.lax.div(off, ny * nz), jax.lax.rem(jax.lax.div(off, nz), ny),
-                  jax.lax.rem(off, nz))
+    # The tail's extra lanes redo the last voxel and store the same value there: unmasked, since
+    # the output is a fresh buffer and a masked lane of interpret mode writes it uninitialized.
+    off = jnp.minimum(off, n - 1)
+    ix, iy, iz = _voxel_index(off, shape, order)
+    addr = (ix * ny + iy) * nz + iz
     # rotation (9, row-major), position (3), grid origin (3), one pad: scalar loads, since
     # Triton wants power-of-2 vector shapes
     p = [params_ref[b, j] for j in range(15)]
@@ -59,16 +75,19 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, h
     occupied = in_img & (jnp.abs(z - d) <= half)
     free = in_img & (z < d - half)
     obs = jnp.where(occupied, V.OCCUPIED, jnp.where(free, V.FREE, V.UNKNOWN)).astype(jnp.int8)
-    lab = labels_ref[b, off]
+    lab = labels_ref[b, addr]
     new = jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs))
-    plgpu.store(out_ref.at[b, off], new, mask=ok)
+    out_ref[b, addr] = new
 
 
-@functools.partial(jax.jit, static_argnames=("cam", "interpret", "block"))
+@functools.partial(jax.jit, static_argnames=("cam", "interpret", "block", "order",
+                                             "num_warps"))
 def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
-                    block: int = BLOCK):
+                    block: int = BLOCK, order: str = "xyz", num_warps: int = 4):
     """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
-    voxels (a power of 2) a program.
+    voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``).
+    The labels go to a new buffer: aliasing them to the input would make XLA copy the
+    (undonated) input first, one more pass over the grid.
 
     states: a batch of B VoxelStates (labels (B, X, Y, Z)); depths (B, H, W); views (B, 6).
     """
@@ -79,11 +98,11 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
                               jnp.zeros((bsz, 1), jnp.float32)], 1)  # (B, 16)
     hw = depths.shape[1:]
     kernel = functools.partial(_kernel, shape=tuple(shape), voxel=states.voxel,
-                               intr=cam.intrinsics, hw=hw, block=block)
+                               intr=cam.intrinsics, hw=hw, block=block, order=order)
     out = pl.pallas_call(
         kernel, grid=(bsz, pl.cdiv(n, block)),
         out_shape=jax.ShapeDtypeStruct((bsz, n), jnp.int8),
-        input_output_aliases={2: 0}, interpret=interpret,
-        compiler_params=plgpu.CompilerParams(num_warps=4),  # Triton, not Mosaic GPU
+        interpret=interpret,
+        compiler_params=plgpu.CompilerParams(num_warps=num_warps),  # Triton, not Mosaic GPU
     )(params, depths.reshape(bsz, -1), states.labels.reshape(bsz, n))
     return states.replace(labels=out.reshape(states.labels.shape))

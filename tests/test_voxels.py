@@ -123,7 +123,8 @@ def test_invalid_grid_config(kw):
         GridConfig(**kw)
 
 
-def test_pallas_integration_kernel_lowers_for_cuda_through_triton():
+@pytest.mark.parametrize("order", ["xyz", "yzx"])
+def test_pallas_integration_kernel_lowers_for_cuda_through_triton(order):
     """The Pallas kernel passes the Pallas Triton lowering for CUDA, on this CPU (jax.export
     lowers for a platform it does not have): the two H100 runs failed there, on a (15,)
     vector (Triton wants powers of two) and on ``round``; this would have caught both."""
@@ -143,14 +144,15 @@ def test_pallas_integration_kernel_lowers_for_cuda_through_triton():
     views = jax.vmap(lg.initial_viewpoint)(scenes)
     depths = jnp.zeros((2, cam.height, cam.width), jnp.float32)
     target = "__gpu$xla.gpu.triton"
-    exp = export.export(jax.jit(lambda s, d, v: integrate_batch(s, d, v, cam)),
+    exp = export.export(jax.jit(lambda s, d, v: integrate_batch(s, d, v, cam, order=order)),
                         platforms=["cuda"],
                         disabled_checks=[export.DisabledSafetyCheck.custom_call(target)])(
         states, depths, views)
     assert exp.mlir_module().count(f"@{target}") == 1
 
 
-def test_pallas_integration_kernel_equals_integrate():
+@pytest.mark.parametrize("order", ["xyz", "yzx"])
+def test_pallas_integration_kernel_equals_integrate(order):
     """The Pallas candidate of bench/integrate_pallas.py (one pass: projection, depth gather,
     label update), run in interpret mode on the CPU, gives vmap(integrate)'s labels exactly,
     on a grid whose voxel count BLOCK does not divide and on states already observed once."""
@@ -171,11 +173,12 @@ def test_pallas_integration_kernel_equals_integrate():
     render = jax.vmap(lg.render, in_axes=(0, 0, None))
     depths = render(scenes, views, cam).depth
     ref = integ(states, depths, views, cam)
-    got = integrate_batch(states, depths, views, cam, interpret=True)
+    got = integrate_batch(states, depths, views, cam, interpret=True, order=order)
     np.testing.assert_array_equal(np.asarray(got.labels), np.asarray(ref.labels))
     # a second frame from elsewhere on top: labels only rise, as in integrate
     views2 = views.at[:, 1].add(0.15)
     depths2 = render(scenes, views2, cam).depth
     np.testing.assert_array_equal(
-        np.asarray(integrate_batch(ref, depths2, views2, cam, interpret=True).labels),
+        np.asarray(integrate_batch(ref, depths2, views2, cam, interpret=True,
+                                   order=order).labels),
         np.asarray(integ(ref, depths2, views2, cam).labels))

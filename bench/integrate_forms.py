@@ -9,7 +9,8 @@ second pass transpose it back and take the max with the labels (1 B written and 
 voxel). Every form must give labels identical to the shipped one; the JSON holds the times,
 the number of fusions in each optimized HLO module and the in-view fraction of voxels. On a GPU
 the Pallas kernel of integrate_pallas.py (projection, gather and label update in one pass) is
-timed too, at 256, 1024 and 4096 voxels a program, in storage order and with x fastest.
+timed too, at 256, 1024 and 4096 voxels a program, in storage order, with x fastest and in
+(y z, x) tiles.
 Run: python bench/integrate_forms.py [--batch 1024]
 """
 
@@ -107,8 +108,11 @@ FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
 BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                "pallas_4096": dict(block=4096),
                "pallas_x_fastest": dict(block=1024, order="yzx"),
-               "pallas_x_fastest_2048_w8": dict(block=2048, order="yzx", num_warps=8),
-               "pallas_x_fastest_256": dict(block=256, order="yzx")}
+               "pallas_tile_128x8": dict(tile=(128, 8)),
+               "pallas_tile_64x16": dict(tile=(64, 16)),
+               "pallas_tile_32x32": dict(tile=(32, 32)),
+               "pallas_tile_256x8_w8": dict(tile=(256, 8), num_warps=8),
+               "pallas_tile_32x8_w1": dict(tile=(32, 8), num_warps=1)}
 
 
 def fusions(compiled) -> int:

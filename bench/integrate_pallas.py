@@ -44,19 +44,11 @@ def _voxel_index(off, shape, order):
     raise ValueError(f"order must be 'xyz' or 'yzx', got {order!r}")
 
 
-def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, hw, block,
-            order):
-    b, blk = pl.program_id(0), pl.program_id(1)
-    nx, ny, nz = shape
+def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw):
+    """The rule of ``voxels.integrate_rt`` for voxels (ix, iy, iz) (int32, any one shape) with
+    labels ``lab`` of scene ``b``: the updated labels, written with the same float operations."""
     fx, fy, cx, cy = intr
     height, width = hw
-    n = nx * ny * nz
-    off = blk * block + jnp.arange(block, dtype=jnp.int32)
-    # The tail's extra lanes redo the last voxel and store the same value there: unmasked, since
-    # the output is a fresh buffer and a masked lane of interpret mode writes it uninitialized.
-    off = jnp.minimum(off, n - 1)
-    ix, iy, iz = _voxel_index(off, shape, order)
-    addr = (ix * ny + iy) * nz + iz
     # rotation (9, row-major), position (3), grid origin (3), one pad: scalar loads, since
     # Triton wants power-of-2 vector shapes
     p = [params_ref[b, j] for j in range(15)]
@@ -75,17 +67,52 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, voxel, intr, h
     occupied = in_img & (jnp.abs(z - d) <= half)
     free = in_img & (z < d - half)
     obs = jnp.where(occupied, V.OCCUPIED, jnp.where(free, V.FREE, V.UNKNOWN)).astype(jnp.int8)
-    lab = labels_ref[b, addr]
-    new = jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs))
-    out_ref[b, addr] = new
+    return jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs))
+
+
+def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, order, **rule):
+    """``block`` voxels a program, a flat range in ``order``."""
+    b, blk = pl.program_id(0), pl.program_id(1)
+    nx, ny, nz = shape
+    n = nx * ny * nz
+    off = blk * block + jnp.arange(block, dtype=jnp.int32)
+    # The tail's extra lanes redo the last voxel and store the same value there: unmasked, since
+    # the output is a fresh buffer and a masked lane of interpret mode writes it uninitialized.
+    off = jnp.minimum(off, n - 1)
+    ix, iy, iz = _voxel_index(off, shape, order)
+    addr = (ix * ny + iy) * nz + iz
+    out_ref[b, addr] = _new_labels(params_ref, depth_ref, b, ix, iy, iz, labels_ref[b, addr],
+                                   **rule)
+
+
+def _tiled_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, tile, **rule):
+    """A (BYZ, BX) tile a program: BX consecutive x (the camera's depth axis: lanes along it
+    gather the same pixels) times BYZ consecutive (y, z) storage positions (contiguous label
+    bytes). The label addresses stay visibly contiguous along the tile's first axis (no clip on
+    it, a mask instead), so Triton may give the label load and store a layout of their own."""
+    b, bx, byz = pl.program_id(0), pl.program_id(1), pl.program_id(2)
+    nx, ny, nz = shape
+    tyz, tx = tile
+    ix = jnp.minimum(bx * tx + jnp.arange(tx, dtype=jnp.int32), nx - 1)[None, :]
+    iyz = byz * tyz + jnp.arange(tyz, dtype=jnp.int32)[:, None]
+    ok = jnp.broadcast_to(iyz < ny * nz, (tyz, tx))
+    addr = ix * (ny * nz) + iyz
+    iyz_in = jnp.minimum(iyz, ny * nz - 1)
+    iy, iz = jax.lax.div(iyz_in, nz), jax.lax.rem(iyz_in, nz)
+    ix, iy, iz = (jnp.broadcast_to(i, (tyz, tx)) for i in (ix, iy, iz))
+    lab = plgpu.load(labels_ref.at[b, addr], mask=ok, other=0)
+    plgpu.store(out_ref.at[b, addr],
+                _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, **rule), mask=ok)
 
 
 @functools.partial(jax.jit, static_argnames=("cam", "interpret", "block", "order",
-                                             "num_warps"))
+                                             "num_warps", "tile"))
 def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
-                    block: int = BLOCK, order: str = "xyz", num_warps: int = 4):
+                    block: int = BLOCK, order: str = "xyz", num_warps: int = 4,
+                    tile: tuple | None = None):
     """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
-    voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``).
+    voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``); or, with
+    ``tile`` = (BYZ, BX) (powers of 2), one such tile a program (``_tiled_kernel``).
     The labels go to a new buffer: aliasing them to the input would make XLA copy the
     (undonated) input first, one more pass over the grid.
 
@@ -97,10 +124,15 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
     params = jnp.concatenate([rot.reshape(bsz, 9), views[:, :3], states.origin,
                               jnp.zeros((bsz, 1), jnp.float32)], 1)  # (B, 16)
     hw = depths.shape[1:]
-    kernel = functools.partial(_kernel, shape=tuple(shape), voxel=states.voxel,
-                               intr=cam.intrinsics, hw=hw, block=block, order=order)
+    rule = dict(shape=tuple(shape), voxel=states.voxel, intr=cam.intrinsics, hw=hw)
+    if tile is None:
+        kernel = functools.partial(_kernel, block=block, order=order, **rule)
+        grid = (bsz, pl.cdiv(n, block))
+    else:
+        kernel = functools.partial(_tiled_kernel, tile=tuple(tile), **rule)
+        grid = (bsz, pl.cdiv(shape[0], tile[1]), pl.cdiv(shape[1] * shape[2], tile[0]))
     out = pl.pallas_call(
-        kernel, grid=(bsz, pl.cdiv(n, block)),
+        kernel, grid=grid,
         out_shape=jax.ShapeDtypeStruct((bsz, n), jnp.int8),
         interpret=interpret,
         compiler_params=plgpu.CompilerParams(num_warps=num_warps),  # Triton, not Mosaic GPU

@@ -123,8 +123,11 @@ def test_invalid_grid_config(kw):
         GridConfig(**kw)
 
 
-@pytest.mark.parametrize("order", ["xyz", "yzx"])
-def test_pallas_integration_kernel_lowers_for_cuda_through_triton(order):
+PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(tile=(32, 16))]
+
+
+@pytest.mark.parametrize("form", PALLAS_FORMS)
+def test_pallas_integration_kernel_lowers_for_cuda_through_triton(form):
     """The Pallas kernel passes the Pallas Triton lowering for CUDA, on this CPU (jax.export
     lowers for a platform it does not have): the two H100 runs failed there, on a (15,)
     vector (Triton wants powers of two) and on ``round``; this would have caught both."""
@@ -144,15 +147,15 @@ def test_pallas_integration_kernel_lowers_for_cuda_through_triton(order):
     views = jax.vmap(lg.initial_viewpoint)(scenes)
     depths = jnp.zeros((2, cam.height, cam.width), jnp.float32)
     target = "__gpu$xla.gpu.triton"
-    exp = export.export(jax.jit(lambda s, d, v: integrate_batch(s, d, v, cam, order=order)),
+    exp = export.export(jax.jit(lambda s, d, v: integrate_batch(s, d, v, cam, **form)),
                         platforms=["cuda"],
                         disabled_checks=[export.DisabledSafetyCheck.custom_call(target)])(
         states, depths, views)
     assert exp.mlir_module().count(f"@{target}") == 1
 
 
-@pytest.mark.parametrize("order", ["xyz", "yzx"])
-def test_pallas_integration_kernel_equals_integrate(order):
+@pytest.mark.parametrize("form", PALLAS_FORMS)
+def test_pallas_integration_kernel_equals_integrate(form):
     """The Pallas candidate of bench/integrate_pallas.py (one pass: projection, depth gather,
     label update), run in interpret mode on the CPU, gives vmap(integrate)'s labels exactly,
     on a grid whose voxel count BLOCK does not divide and on states already observed once."""
@@ -173,12 +176,12 @@ def test_pallas_integration_kernel_equals_integrate(order):
     render = jax.vmap(lg.render, in_axes=(0, 0, None))
     depths = render(scenes, views, cam).depth
     ref = integ(states, depths, views, cam)
-    got = integrate_batch(states, depths, views, cam, interpret=True, order=order)
+    got = integrate_batch(states, depths, views, cam, interpret=True, **form)
     np.testing.assert_array_equal(np.asarray(got.labels), np.asarray(ref.labels))
     # a second frame from elsewhere on top: labels only rise, as in integrate
     views2 = views.at[:, 1].add(0.15)
     depths2 = render(scenes, views2, cam).depth
     np.testing.assert_array_equal(
         np.asarray(integrate_batch(ref, depths2, views2, cam, interpret=True,
-                                   order=order).labels),
+                                   **form).labels),
         np.asarray(integ(ref, depths2, views2, cam).labels))

@@ -34,7 +34,8 @@ import lgas_jax as lg  # noqa: E402
 from lgas_jax._src import voxels as V  # noqa: E402
 
 
-def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, order):
+def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, order,
+             one_division=False):
     """Observation labels (int8) of the rule in ``integrate_rt``, axes laid out in ``order``
     (a permutation of 'xyz'); returns (obs in that order, in-view mask)."""
     height, width = depth.shape
@@ -51,8 +52,13 @@ def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, or
     pcx, pcy, z = (x * rotation[0, c] + y * rotation[1, c] + z * rotation[2, c]
                    for c in range(3))
     zs = jnp.where(z > 1e-6, z, 1e-6)
-    ui = jnp.round(fx * pcx / zs + cx).astype(jnp.int32)
-    vi = jnp.round(fy * pcy / zs + cy).astype(jnp.int32)
+    if one_division:  # diagnostic: a reciprocal and two products (not bit-equal at .5 ties)
+        inv = 1.0 / zs
+        ui = jnp.round(fx * pcx * inv + cx).astype(jnp.int32)
+        vi = jnp.round(fy * pcy * inv + cy).astype(jnp.int32)
+    else:
+        ui = jnp.round(fx * pcx / zs + cx).astype(jnp.int32)
+        vi = jnp.round(fy * pcy / zs + cy).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
     d = depth.reshape(-1)[jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)]
     d = jnp.where(d > 0, d, jnp.inf)
@@ -95,6 +101,28 @@ def yzx_storage(state, depth, view, cam):
     return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
 
 
+def diag_one_division(state, depth, view, cam):
+    """Diagnostic, not the rule: the shipped form with one division a voxel instead of two (a
+    reciprocal), to see how much of the time is arithmetic."""
+    view = jnp.asarray(view, jnp.float32)
+    obs, _ = _project(state.origin, state.voxel, state.labels.shape, depth,
+                      lg.look_at_rotation(view), view[:3], *cam.intrinsics, order="xyz",
+                      one_division=True)
+    lab = state.labels
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
+def diag_memory_only(state, depth, view, cam):
+    """Diagnostic, not the rule: the same bytes (labels read and written, one depth read a
+    voxel, the image read whole) with no projection: depth read at the voxel's flat index
+    modulo the image size (coalesced). Its time is what this kernel shape costs in memory."""
+    lab = state.labels
+    d = depth.reshape(-1)
+    idx = jax.lax.rem(jnp.arange(lab.size, dtype=jnp.int32).reshape(lab.shape), d.size)
+    obs = jnp.where(d[idx] > 0.5, V.OCCUPIED, V.FREE).astype(jnp.int8)
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
 def in_view_fraction(state, depth, view, cam):
     view = jnp.asarray(view, jnp.float32)
     _, ok = _project(state.origin, state.voxel, state.labels.shape, depth,
@@ -103,7 +131,10 @@ def in_view_fraction(state, depth, view, cam):
 
 
 FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
-         "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage}
+         "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage,
+         "diag_one_division": diag_one_division, "diag_memory_only": diag_memory_only}
+# forms that are not the rule: their JSON has differing_voxels instead of a label check
+DIAGNOSTICS = {"diag_one_division", "diag_memory_only"}
 # whole-batch Pallas kernels (GPU only): voxels per program, visiting order, warps per program
 BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                "pallas_4096": dict(block=4096),
@@ -164,6 +195,8 @@ def main():
             with open(os.path.join(args.hlo_dir, f"{name}_{args.batch}.hlo.txt"), "w") as fh:
                 fh.write(compiled.as_text())
         ref = labels if ref is None else ref
+        check = (dict(differing_voxels=int((labels != ref).sum())) if name in DIAGNOSTICS else
+                 dict(equal_to_shipped=bool(np.array_equal(labels, ref))))
         t = timeit(lambda: block(compiled(st, depths, views).labels), args.repeats)
         t["first_call_s"] = compile_s  # lowering + compile (timeit's first call was warm)
         q = pipelined(lambda: compiled(st, depths, views).labels)
@@ -171,7 +204,7 @@ def main():
                          fraction_of_floor=floor_s / t["median_s"], fusions=fusions(compiled),
                          pipelined_s=q["median_s"],
                          fraction_of_floor_pipelined=floor_pipelined_s / q["median_s"],
-                         equal_to_shipped=bool(np.array_equal(labels, ref)))
+                         **check)
     write(args.out, dict(benchmark="integrate_forms", batch=args.batch,
                          grid=list(states.labels.shape[1:]), image=f"{cam.width}x{cam.height}",
                          in_view_fraction=frac, copy_bandwidth=bw, floor_bytes=floor_bytes,

@@ -90,9 +90,14 @@ def _rows_integrate_forms(d):
             yield _row(f"integrate {b} scenes, {name} form: FAILED ({f['error'][:80]})", None)
             continue
         ratio = shipped / f["median_s"] if shipped and f.get("median_s") else None
-        same = "" if f.get("equal_to_shipped") else ", LABELS DIFFER"
-        yield _row(f"integrate {b} scenes, {name} form ({f.get('fraction_of_floor', 0):.0%} of "
-                   f"the bytes floor{same})", f.get("voxels_per_s"),
+        if "differing_voxels" in f:
+            same = f", a diagnostic: {f['differing_voxels']} voxels differ"
+        else:
+            same = "" if f.get("equal_to_shipped") else ", LABELS DIFFER"
+        floor = f"{f.get('fraction_of_floor', 0):.0%} of the bytes floor"
+        if "fraction_of_floor_pipelined" in f:  # calls queued back to back: no sync per call
+            floor += f", {f['fraction_of_floor_pipelined']:.0%} queued"
+        yield _row(f"integrate {b} scenes, {name} form ({floor}{same})", f.get("voxels_per_s"),
                    _g(forms, "shipped", "voxels_per_s"), ratio, f.get("first_call_s"),
                    "voxels/s", "shipped form")
 

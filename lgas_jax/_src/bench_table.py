@@ -82,23 +82,32 @@ def _rows_observe(d):
                first=_g(d, "observe_render_plus", "first_call_s"), unit="ms")
 
 
+def _queued(f):
+    """(seconds, voxels/s) of a form: from the calls queued back to back where the file has them
+    (no dispatch and wait in each), else from the blocking calls."""
+    t = f.get("pipelined_s") or f.get("median_s")
+    vps = f.get("voxels_per_s")
+    return t, (vps * f["median_s"] / t if vps and t and f.get("median_s") else vps)
+
+
 def _rows_integrate_forms(d):
     forms, b = d.get("forms", {}), d.get("batch")
-    shipped = _g(forms, "shipped", "median_s")
+    shipped_s, shipped_vps = _queued(forms.get("shipped", {}))
     for name, f in forms.items():
         if "error" in f:
             yield _row(f"integrate {b} scenes, {name} form: FAILED ({f['error'][:80]})", None)
             continue
-        ratio = shipped / f["median_s"] if shipped and f.get("median_s") else None
+        t, vps = _queued(f)
         if "differing_voxels" in f:
             same = f", a diagnostic: {f['differing_voxels']} voxels differ"
         else:
             same = "" if f.get("equal_to_shipped") else ", LABELS DIFFER"
-        floor = f"{f.get('fraction_of_floor', 0):.0%} of the bytes floor"
-        if "fraction_of_floor_pipelined" in f:  # calls queued back to back: no sync per call
-            floor += f", {f['fraction_of_floor_pipelined']:.0%} queued"
-        yield _row(f"integrate {b} scenes, {name} form ({floor}{same})", f.get("voxels_per_s"),
-                   _g(forms, "shipped", "voxels_per_s"), ratio, f.get("first_call_s"),
+        if "fraction_of_floor_pipelined" in f:
+            floor = f"calls queued, {f['fraction_of_floor_pipelined']:.0%} of the bytes floor"
+        else:
+            floor = f"{f.get('fraction_of_floor', 0):.0%} of the bytes floor"
+        yield _row(f"integrate {b} scenes, {name} form ({floor}{same})", vps, shipped_vps,
+                   shipped_s / t if shipped_s and t else None, f.get("first_call_s"),
                    "voxels/s", "shipped form")
 
 

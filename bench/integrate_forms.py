@@ -155,6 +155,9 @@ def main():
     p = parser("integrate_forms")
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--hlo-dir", default=None, help="write each form's optimized HLO here")
+    p.add_argument("--forms", default=None,
+                   help="comma-separated subset of the forms to time (shipped always runs first, "
+                        "as the labels' reference)")
     args = p.parse_args()
     cam = lg.CameraConfig()
     scenes = lg.sample_scenes(jax.random.PRNGKey(0), lg.SceneConfig(), args.batch)
@@ -176,6 +179,13 @@ def main():
         from integrate_pallas import integrate_batch
         for name, kw in BATCH_FORMS.items():
             forms[name] = functools.partial(integrate_batch, **kw)
+    if args.forms:
+        wanted = {"shipped", *args.forms.split(",")}
+        unknown = wanted - set(forms) - (set(BATCH_FORMS) if jax.default_backend() != "gpu"
+                                         else set())
+        if unknown:
+            p.error(f"--forms: unknown {sorted(unknown)}; known: {sorted(forms)}")
+        forms = {k: v for k, v in forms.items() if k in wanted}
     for name, fn in forms.items():
         st = yzx if name == "yzx_storage" else states
         f = (jax.jit(fn, static_argnums=3) if name in BATCH_FORMS else

@@ -10,8 +10,11 @@ voxel). Every form must give labels identical to the shipped one; the JSON holds
 the number of fusions in each optimized HLO module and the in-view fraction of voxels. On a GPU
 the Pallas kernel of integrate_pallas.py (projection, gather and label update in one pass) is
 timed too, at 256, 1024 and 4096 voxels a program, in storage order, with x fastest and in
-(y z, x) tiles.
-Run: python bench/integrate_forms.py [--batch 1024]
+(y z, x) tiles. Three diagnostics (diag_*, not the rule: their JSON counts the voxels that
+differ) split the time into arithmetic, depth gather and memory. Each form is timed blocking
+(one call, then wait) and queued (16 calls, wait for the last), the latter without the per-call
+dispatch and wait that ``sync_latency_s`` records.
+Run: python bench/integrate_forms.py [--batch 1024] [--forms shipped,pallas,...]
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from lgas_jax._src import voxels as V  # noqa: E402
 
 
 def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, order,
-             one_division=False):
+             one_division=False, gather=True):
     """Observation labels (int8) of the rule in ``integrate_rt``, axes laid out in ``order``
     (a permutation of 'xyz'); returns (obs in that order, in-view mask)."""
     height, width = depth.shape
@@ -60,7 +63,9 @@ def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, or
         ui = jnp.round(fx * pcx / zs + cx).astype(jnp.int32)
         vi = jnp.round(fy * pcy / zs + cy).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
-    d = depth.reshape(-1)[jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)]
+    pix = jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
+    # diagnostic without the gather: a depth made from the pixel index (the image is not read)
+    d = depth.reshape(-1)[pix] if gather else (pix % 97).astype(jnp.float32) * 0.01
     d = jnp.where(d > 0, d, jnp.inf)
     half = voxel / 2
     occupied = in_img & (jnp.abs(z - d) <= half)
@@ -112,6 +117,18 @@ def diag_one_division(state, depth, view, cam):
     return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
 
 
+def diag_no_gather(state, depth, view, cam):
+    """Diagnostic, not the rule: the whole projection, but the depth made from the pixel index
+    instead of read from the image (labels read and written only): shipped minus this is what
+    the depth gather costs, this minus diag_memory_only the arithmetic."""
+    view = jnp.asarray(view, jnp.float32)
+    obs, _ = _project(state.origin, state.voxel, state.labels.shape, depth,
+                      lg.look_at_rotation(view), view[:3], *cam.intrinsics, order="xyz",
+                      gather=False)
+    lab = state.labels
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
 def diag_memory_only(state, depth, view, cam):
     """Diagnostic, not the rule: the same bytes (labels read and written, one depth read a
     voxel, the image read whole) with no projection: depth read at the voxel's flat index
@@ -132,9 +149,10 @@ def in_view_fraction(state, depth, view, cam):
 
 FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
          "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage,
-         "diag_one_division": diag_one_division, "diag_memory_only": diag_memory_only}
+         "diag_one_division": diag_one_division, "diag_no_gather": diag_no_gather,
+         "diag_memory_only": diag_memory_only}
 # forms that are not the rule: their JSON has differing_voxels instead of a label check
-DIAGNOSTICS = {"diag_one_division", "diag_memory_only"}
+DIAGNOSTICS = {"diag_one_division", "diag_no_gather", "diag_memory_only"}
 # whole-batch Pallas kernels (GPU only): voxels per program, visiting order, warps per program
 BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                "pallas_4096": dict(block=4096),

@@ -215,14 +215,15 @@ def test_integration_layout_study_runs_and_agrees(tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     forms = json.loads(out.read_text())["forms"]
     layouts = {"shipped", "x_fastest", "x_fastest_unfenced", "yzx_storage"}
-    assert set(forms) == layouts | {"diag_one_division", "diag_memory_only"}
+    assert set(forms) == layouts | {"diag_one_division", "diag_no_gather", "diag_memory_only"}
     for name in layouts:
         assert forms[name]["equal_to_shipped"] is True and forms[name]["median_s"] > 0, name
     # the diagnostics are not the rule: one division moves at most a few .5 ties, the
-    # memory-only pass is another rule altogether
+    # memory-only and no-gather passes are other rules altogether
     n = 2 * 50 * 70 * 20
     assert forms["diag_one_division"]["differing_voxels"] < 0.001 * n
     assert forms["diag_memory_only"]["differing_voxels"] > 0.01 * n
+    assert forms["diag_no_gather"]["differing_voxels"] > 0.01 * n
 
 
 def test_generate_then_train(tmp_path, capsys):

@@ -156,6 +156,8 @@ DIAGNOSTICS = {"diag_one_division", "diag_no_gather", "diag_memory_only"}
 # whole-batch Pallas kernels (GPU only): voxels per program, visiting order, warps per program
 BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                "pallas_4096": dict(block=4096),
+               "pallas_masked": dict(block=1024, masked_gather=True),
+               "pallas_masked_256": dict(block=256, masked_gather=True),
                "pallas_x_fastest": dict(block=1024, order="yzx"),
                "pallas_tile_128x8": dict(tile=(128, 8)),
                "pallas_tile_64x16": dict(tile=(64, 16)),

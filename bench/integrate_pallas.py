@@ -44,9 +44,13 @@ def _voxel_index(off, shape, order):
     raise ValueError(f"order must be 'xyz' or 'yzx', got {order!r}")
 
 
-def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw):
+def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw,
+                masked_gather=False):
     """The rule of ``voxels.integrate_rt`` for voxels (ix, iy, iz) (int32, any one shape) with
-    labels ``lab`` of scene ``b``: the updated labels, written with the same float operations."""
+    labels ``lab`` of scene ``b``: the updated labels, written with the same float operations.
+    masked_gather: read the depth only where it can change the label (in view and inside the
+    shelf: about 38% of the voxels of a batch, half the grid lies outside smaller shelves);
+    the other lanes' value never reaches the result, so the labels stay the same."""
     fx, fy, cx, cy = intr
     height, width = hw
     # rotation (9, row-major), position (3), grid origin (3), one pad: scalar loads, since
@@ -61,7 +65,10 @@ def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw):
     vi = _round_half_even(fy * pcy / zs + cy).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
     pix = jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
-    d = depth_ref[b, pix]
+    if masked_gather:
+        d = plgpu.load(depth_ref.at[b, pix], mask=in_img & (lab != V.OUTSIDE), other=0.0)
+    else:
+        d = depth_ref[b, pix]
     d = jnp.where(d > 0, d, jnp.inf)
     half = voxel / 2
     occupied = in_img & (jnp.abs(z - d) <= half)
@@ -106,13 +113,14 @@ def _tiled_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, tile, **
 
 
 @functools.partial(jax.jit, static_argnames=("cam", "interpret", "block", "order",
-                                             "num_warps", "tile"))
+                                             "num_warps", "tile", "masked_gather"))
 def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
                     block: int = BLOCK, order: str = "xyz", num_warps: int = 4,
-                    tile: tuple | None = None):
+                    tile: tuple | None = None, masked_gather: bool = False):
     """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
     voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``); or, with
-    ``tile`` = (BYZ, BX) (powers of 2), one such tile a program (``_tiled_kernel``).
+    ``tile`` = (BYZ, BX) (powers of 2), one such tile a program (``_tiled_kernel``);
+    ``masked_gather``: see ``_new_labels``.
     The labels go to a new buffer: aliasing them to the input would make XLA copy the
     (undonated) input first, one more pass over the grid.
 
@@ -124,7 +132,8 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
     params = jnp.concatenate([rot.reshape(bsz, 9), views[:, :3], states.origin,
                               jnp.zeros((bsz, 1), jnp.float32)], 1)  # (B, 16)
     hw = depths.shape[1:]
-    rule = dict(shape=tuple(shape), voxel=states.voxel, intr=cam.intrinsics, hw=hw)
+    rule = dict(shape=tuple(shape), voxel=states.voxel, intr=cam.intrinsics, hw=hw,
+                masked_gather=masked_gather)
     if tile is None:
         kernel = functools.partial(_kernel, block=block, order=order, **rule)
         grid = (bsz, pl.cdiv(n, block))

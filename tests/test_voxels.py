@@ -123,7 +123,8 @@ def test_invalid_grid_config(kw):
         GridConfig(**kw)
 
 
-PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(tile=(32, 16))]
+PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(tile=(32, 16)),
+                dict(masked_gather=True)]
 
 
 @pytest.mark.parametrize("form", PALLAS_FORMS)

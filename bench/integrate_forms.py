@@ -38,7 +38,7 @@ from lgas_jax._src import voxels as V  # noqa: E402
 
 
 def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, order,
-             one_division=False, gather=True):
+             one_division=False, gather=True, labels=None):
     """Observation labels (int8) of the rule in ``integrate_rt``, axes laid out in ``order``
     (a permutation of 'xyz'); returns (obs in that order, in-view mask)."""
     height, width = depth.shape
@@ -64,6 +64,8 @@ def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, or
         vi = jnp.round(fy * pcy / zs + cy).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
     pix = jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
+    if labels is not None:  # voxels whose depth cannot change their label all read pixel 0
+        pix = jnp.where(in_img & (labels != V.OUTSIDE), pix, 0)
     # diagnostic without the gather: a depth made from the pixel index (the image is not read)
     d = depth.reshape(-1)[pix] if gather else (pix % 97).astype(jnp.float32) * 0.01
     d = jnp.where(d > 0, d, jnp.inf)
@@ -103,6 +105,17 @@ def yzx_storage(state, depth, view, cam):
     shape = (lab.shape[2], lab.shape[0], lab.shape[1])
     obs, _ = _project(state.origin, state.voxel, shape, depth, lg.look_at_rotation(view),
                       view[:3], *cam.intrinsics, order="yzx")
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
+def redirected(state, depth, view, cam):
+    """Same labels as ``lg.integrate``: the voxels whose depth cannot change their label (out of
+    view, or outside this shelf: ~60% of a batch) all gather pixel 0, one cached value a warp
+    instead of a memory sector a voxel; costs a read of the labels in the gather's pass."""
+    view = jnp.asarray(view, jnp.float32)
+    lab = state.labels
+    obs, _ = _project(state.origin, state.voxel, lab.shape, depth, lg.look_at_rotation(view),
+                      view[:3], *cam.intrinsics, order="xyz", labels=lab)
     return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
 
 
@@ -149,7 +162,7 @@ def in_view_fraction(state, depth, view, cam):
 
 FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
          "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage,
-         "diag_one_division": diag_one_division, "diag_no_gather": diag_no_gather,
+         "redirected": redirected, "diag_one_division": diag_one_division, "diag_no_gather": diag_no_gather,
          "diag_memory_only": diag_memory_only}
 # forms that are not the rule: their JSON has differing_voxels instead of a label check
 DIAGNOSTICS = {"diag_one_division", "diag_no_gather", "diag_memory_only"}

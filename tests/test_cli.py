@@ -214,7 +214,7 @@ def test_integration_layout_study_runs_and_agrees(tmp_path):
                        timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     forms = json.loads(out.read_text())["forms"]
-    layouts = {"shipped", "x_fastest", "x_fastest_unfenced", "yzx_storage"}
+    layouts = {"shipped", "x_fastest", "x_fastest_unfenced", "yzx_storage", "redirected"}
     assert set(forms) == layouts | {"diag_one_division", "diag_no_gather", "diag_memory_only"}
     for name in layouts:
         assert forms[name]["equal_to_shipped"] is True and forms[name]["median_s"] > 0, name

@@ -1,9 +1,12 @@
-"""A Pallas (Triton) kernel for voxel integration: the candidate for the gap found in the GPU
-study (bench/integrate_forms.py). XLA:GPU writes the gathered depth of every voxel to memory
-before the label pass reads it back; here one program does projection, depth gather and label
-update for BLOCK voxels, so each voxel's label is read and written once and nothing else goes
-through memory. Same rule as ``voxels.integrate_rt`` (zero_is_free=True), written with the
-same float operations; ``interpret=True`` runs it on a CPU for the label check.
+"""Pallas (Triton) kernels for voxel integration, candidates from the GPU study
+(bench/integrate_forms.py). XLA:GPU writes the gathered depth of every voxel to memory before
+the label pass reads it back; here one program does projection, depth gather and label update,
+so each voxel's label is read and written once and nothing else goes through memory. On the
+H100 that did not make it faster (1.04-1.10x at 1024 scenes, 0.83x at 4096; BENCHMARKS.md):
+the bytes are not what bounds this kernel. Variants: visiting order, (yz, x) tiles, warps, and
+a depth read masked to the voxels that need it. Same rule as ``voxels.integrate_rt``
+(zero_is_free=True), written with the same float operations; ``interpret=True`` runs it on a
+CPU for the label check.
 """
 
 from __future__ import annotations

@@ -108,38 +108,34 @@ def yzx_storage(state, depth, view, cam):
     return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
 
 
+def _storage_order_update(state, depth, view, cam, **project_kw):
+    """``integrate``'s label update with the observation of ``_project`` in storage order,
+    ``project_kw`` its variant (one_division, gather, labels)."""
+    view = jnp.asarray(view, jnp.float32)
+    lab = state.labels
+    obs, _ = _project(state.origin, state.voxel, lab.shape, depth, lg.look_at_rotation(view),
+                      view[:3], *cam.intrinsics, order="xyz", **project_kw)
+    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+
+
 def redirected(state, depth, view, cam):
     """Same labels as ``lg.integrate``: the voxels whose depth cannot change their label (out of
     view, or outside this shelf: ~60% of a batch) all gather pixel 0, one cached value a warp
     instead of a memory sector a voxel; costs a read of the labels in the gather's pass."""
-    view = jnp.asarray(view, jnp.float32)
-    lab = state.labels
-    obs, _ = _project(state.origin, state.voxel, lab.shape, depth, lg.look_at_rotation(view),
-                      view[:3], *cam.intrinsics, order="xyz", labels=lab)
-    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+    return _storage_order_update(state, depth, view, cam, labels=state.labels)
 
 
 def diag_one_division(state, depth, view, cam):
     """Diagnostic, not the rule: the shipped form with one division a voxel instead of two (a
     reciprocal), to see how much of the time is arithmetic."""
-    view = jnp.asarray(view, jnp.float32)
-    obs, _ = _project(state.origin, state.voxel, state.labels.shape, depth,
-                      lg.look_at_rotation(view), view[:3], *cam.intrinsics, order="xyz",
-                      one_division=True)
-    lab = state.labels
-    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+    return _storage_order_update(state, depth, view, cam, one_division=True)
 
 
 def diag_no_gather(state, depth, view, cam):
     """Diagnostic, not the rule: the whole projection, but the depth made from the pixel index
     instead of read from the image (labels read and written only): shipped minus this is what
     the depth gather costs, this minus diag_memory_only the arithmetic."""
-    view = jnp.asarray(view, jnp.float32)
-    obs, _ = _project(state.origin, state.voxel, state.labels.shape, depth,
-                      lg.look_at_rotation(view), view[:3], *cam.intrinsics, order="xyz",
-                      gather=False)
-    lab = state.labels
-    return state.replace(labels=jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs)))
+    return _storage_order_update(state, depth, view, cam, gather=False)
 
 
 def diag_memory_only(state, depth, view, cam):
@@ -162,8 +158,8 @@ def in_view_fraction(state, depth, view, cam):
 
 FORMS = {"shipped": lg.integrate, "x_fastest": x_fastest,
          "x_fastest_unfenced": x_fastest_unfenced, "yzx_storage": yzx_storage,
-         "redirected": redirected, "diag_one_division": diag_one_division, "diag_no_gather": diag_no_gather,
-         "diag_memory_only": diag_memory_only}
+         "redirected": redirected, "diag_one_division": diag_one_division,
+         "diag_no_gather": diag_no_gather, "diag_memory_only": diag_memory_only}
 # forms that are not the rule: their JSON has differing_voxels instead of a label check
 DIAGNOSTICS = {"diag_one_division", "diag_no_gather", "diag_memory_only"}
 # whole-batch Pallas kernels (GPU only): voxels per program, visiting order, warps per program
@@ -177,6 +173,15 @@ BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                "pallas_tile_32x32": dict(tile=(32, 32)),
                "pallas_tile_256x8_w8": dict(tile=(256, 8), num_warps=8),
                "pallas_tile_32x8_w1": dict(tile=(32, 8), num_warps=1)}
+
+
+def batch_inputs(batch: int, cam):
+    """The study's inputs: ``batch`` seeded scenes' initial grids, their overview depth images
+    (B, H, W) and viewpoints (B, 6)."""
+    scenes = lg.sample_scenes(jax.random.PRNGKey(0), lg.SceneConfig(), batch)
+    views = jax.vmap(lg.initial_viewpoint)(scenes)
+    depths = jax.vmap(lg.render, in_axes=(0, 0, None))(scenes, views, cam).depth
+    return jax.vmap(lg.init_grid)(scenes), depths, views
 
 
 def fusions(compiled) -> int:
@@ -193,10 +198,7 @@ def main():
                         "as the labels' reference)")
     args = p.parse_args()
     cam = lg.CameraConfig()
-    scenes = lg.sample_scenes(jax.random.PRNGKey(0), lg.SceneConfig(), args.batch)
-    states = jax.vmap(lg.init_grid)(scenes)
-    views = jax.vmap(lg.initial_viewpoint)(scenes)
-    depths = jax.vmap(lg.render, in_axes=(0, 0, None))(scenes, views, cam).depth
+    states, depths, views = batch_inputs(args.batch, cam)
     n_vox = int(np.prod(states.labels.shape[1:]))
     frac = float(jax.vmap(in_view_fraction, in_axes=(0, 0, 0, None))(states, depths, views,
                                                                       cam).mean())
@@ -214,8 +216,7 @@ def main():
             forms[name] = functools.partial(integrate_batch, **kw)
     if args.forms:
         wanted = {"shipped", *args.forms.split(",")}
-        unknown = wanted - set(forms) - (set(BATCH_FORMS) if jax.default_backend() != "gpu"
-                                         else set())
+        unknown = wanted - set(FORMS) - set(BATCH_FORMS)  # Pallas forms: skipped off a GPU
         if unknown:
             p.error(f"--forms: unknown {sorted(unknown)}; known: {sorted(forms)}")
         forms = {k: v for k, v in forms.items() if k in wanted}

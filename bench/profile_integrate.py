@@ -13,6 +13,8 @@ import sys
 import jax
 
 sys.path.insert(0, os.path.dirname(__file__))
+from integrate_forms import batch_inputs  # noqa: E402
+
 import lgas_jax as lg  # noqa: E402
 
 
@@ -22,10 +24,7 @@ def main():
     p.add_argument("--calls", type=int, default=3)
     args = p.parse_args()
     cam = lg.CameraConfig()
-    scenes = lg.sample_scenes(jax.random.PRNGKey(0), lg.SceneConfig(), args.batch)
-    states = jax.vmap(lg.init_grid)(scenes)
-    views = jax.vmap(lg.initial_viewpoint)(scenes)
-    depths = jax.vmap(lg.render, in_axes=(0, 0, None))(scenes, views, cam).depth
+    states, depths, views = batch_inputs(args.batch, cam)
     fns = {"shipped": jax.jit(jax.vmap(lg.integrate, in_axes=(0, 0, 0, None)), static_argnums=3)}
     if jax.default_backend() == "gpu":
         from integrate_pallas import integrate_batch

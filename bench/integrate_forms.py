@@ -172,7 +172,14 @@ BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                "pallas_tile_64x16": dict(tile=(64, 16)),
                "pallas_tile_32x32": dict(tile=(32, 32)),
                "pallas_tile_256x8_w8": dict(tile=(256, 8), num_warps=8),
-               "pallas_tile_32x8_w1": dict(tile=(32, 8), num_warps=1)}
+               "pallas_tile_32x8_w1": dict(tile=(32, 8), num_warps=1),
+               "pallas_round_asm": dict(block=1024, round_asm=True),
+               "pallas_masked_round_asm": dict(block=1024, masked_gather=True, round_asm=True),
+               "pallas_yzx_storage": dict(block=1024, order="yzx", storage="yzx"),
+               "pallas_yzx_storage_fast": dict(block=1024, order="yzx", storage="yzx",
+                                               masked_gather=True, round_asm=True)}
+# forms that read and write the labels in (Y, Z, X) storage (the study transposes in and back)
+YZX_STORAGE = {"yzx_storage"} | {k for k, v in BATCH_FORMS.items() if v.get("storage") == "yzx"}
 
 
 def batch_inputs(batch: int, cam):
@@ -221,7 +228,7 @@ def main():
             p.error(f"--forms: unknown {sorted(unknown)}; known: {sorted(forms)}")
         forms = {k: v for k, v in forms.items() if k in wanted}
     for name, fn in forms.items():
-        st = yzx if name == "yzx_storage" else states
+        st = yzx if name in YZX_STORAGE else states
         f = (jax.jit(fn, static_argnums=3) if name in BATCH_FORMS else
              jax.jit(jax.vmap(fn, in_axes=(0, 0, 0, None)), static_argnums=3))
         t0 = time.perf_counter()
@@ -232,7 +239,7 @@ def main():
             continue
         compile_s = time.perf_counter() - t0
         labels = np.asarray(compiled(st, depths, views).labels)
-        if name == "yzx_storage":
+        if name in YZX_STORAGE:
             labels = np.transpose(labels, (0, 3, 1, 2))
         if args.hlo_dir:
             os.makedirs(args.hlo_dir, exist_ok=True)

@@ -32,6 +32,14 @@ def _round_half_even(x):
     return fl + jnp.where((frac > 0.5) | ((frac == 0.5) & odd), 1.0, 0.0)
 
 
+def _round_even_asm(x):
+    """jnp.round (half to even) in one PTX instruction (``cvt.rni``) instead of the ~10 of
+    ``_round_half_even``; GPU only (interpret mode cannot run PTX)."""
+    return plgpu.elementwise_inline_asm(
+        "cvt.rni.f32.f32 $0, $1;", args=[x], constraints="=r,r", pack=1,
+        result_shape_dtypes=[jax.ShapeDtypeStruct(x.shape, x.dtype)])[0]
+
+
 def _voxel_index(off, shape, order):
     """Grid indices (ix, iy, iz) of the voxels at positions ``off`` in the program order:
     "xyz" = storage order (z fastest); "yzx" = x fastest, so the lanes of a warp run along the
@@ -48,12 +56,14 @@ def _voxel_index(off, shape, order):
 
 
 def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw,
-                masked_gather=False):
+                masked_gather=False, round_asm=False):
     """The rule of ``voxels.integrate_rt`` for voxels (ix, iy, iz) (int32, any one shape) with
     labels ``lab`` of scene ``b``: the updated labels, written with the same float operations.
     masked_gather: read the depth only where it can change the label (in view and inside the
     shelf: about 38% of the voxels of a batch, half the grid lies outside smaller shelves);
-    the other lanes' value never reaches the result, so the labels stay the same."""
+    the other lanes' value never reaches the result, so the labels stay the same.
+    round_asm: round with ``_round_even_asm`` (same values; the caller passes False in
+    interpret mode)."""
     fx, fy, cx, cy = intr
     height, width = hw
     # rotation (9, row-major), position (3), grid origin (3), one pad: scalar loads, since
@@ -64,8 +74,9 @@ def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw,
     x, y, z = centre
     pcx, pcy, z = (x * p[c] + y * p[3 + c] + z * p[6 + c] for c in range(3))
     zs = jnp.where(z > 1e-6, z, 1e-6)
-    ui = _round_half_even(fx * pcx / zs + cx).astype(jnp.int32)
-    vi = _round_half_even(fy * pcy / zs + cy).astype(jnp.int32)
+    rnd = _round_even_asm if round_asm else _round_half_even
+    ui = rnd(fx * pcx / zs + cx).astype(jnp.int32)
+    vi = rnd(fy * pcy / zs + cy).astype(jnp.int32)
     in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
     pix = jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
     if masked_gather:
@@ -80,8 +91,21 @@ def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw,
     return jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs))
 
 
-def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, order, **rule):
-    """``block`` voxels a program, a flat range in ``order``."""
+def _label_address(ix, iy, iz, shape, storage):
+    """Flat label offset of voxel (ix, iy, iz) in a grid stored in ``storage`` order ("xyz":
+    (X, Y, Z) arrays, z fastest; "yzx": (Y, Z, X), x fastest)."""
+    nx, ny, nz = shape
+    if storage == "xyz":
+        return (ix * ny + iy) * nz + iz
+    if storage == "yzx":
+        return (iy * nz + iz) * nx + ix
+    raise ValueError(f"storage must be 'xyz' or 'yzx', got {storage!r}")
+
+
+def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, order, storage,
+            **rule):
+    """``block`` voxels a program, a flat range in ``order``, labels stored in ``storage``
+    order (``_label_address``)."""
     b, blk = pl.program_id(0), pl.program_id(1)
     nx, ny, nz = shape
     n = nx * ny * nz
@@ -90,7 +114,7 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, order, 
     # the output is a fresh buffer and a masked lane of interpret mode writes it uninitialized.
     off = jnp.minimum(off, n - 1)
     ix, iy, iz = _voxel_index(off, shape, order)
-    addr = (ix * ny + iy) * nz + iz
+    addr = off if order == storage else _label_address(ix, iy, iz, shape, storage)
     out_ref[b, addr] = _new_labels(params_ref, depth_ref, b, ix, iy, iz, labels_ref[b, addr],
                                    **rule)
 
@@ -116,29 +140,40 @@ def _tiled_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, tile, **
 
 
 @functools.partial(jax.jit, static_argnames=("cam", "interpret", "block", "order",
-                                             "num_warps", "tile", "masked_gather"))
+                                             "num_warps", "tile", "masked_gather", "storage",
+                                             "round_asm"))
 def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
                     block: int = BLOCK, order: str = "xyz", num_warps: int = 4,
-                    tile: tuple | None = None, masked_gather: bool = False):
+                    tile: tuple | None = None, masked_gather: bool = False,
+                    storage: str = "xyz", round_asm: bool = False):
     """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
     voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``); or, with
     ``tile`` = (BYZ, BX) (powers of 2), one such tile a program (``_tiled_kernel``);
-    ``masked_gather``: see ``_new_labels``.
+    ``masked_gather``, ``round_asm``: see ``_new_labels`` (``round_asm`` is ignored in
+    interpret mode). ``storage="yzx"``: the labels are stored (B, Y, Z, X), x fastest (the
+    camera's depth axis: a warp's lanes then gather the same few pixels and touch contiguous
+    label bytes), and so is the result; the study's bound on changing the grid's layout.
     The labels go to a new buffer: aliasing them to the input would make XLA copy the
     (undonated) input first, one more pass over the grid.
 
     states: a batch of B VoxelStates (labels (B, X, Y, Z)); depths (B, H, W); views (B, 6).
     """
+    if storage not in ("xyz", "yzx"):
+        raise ValueError(f"storage must be 'xyz' or 'yzx', got {storage!r}")
+    if storage == "yzx" and tile is not None:
+        raise ValueError("tile forms read (X, Y, Z) storage only")
     bsz, *shape = states.labels.shape
+    if storage == "yzx":
+        shape = [shape[2], shape[0], shape[1]]
     n = shape[0] * shape[1] * shape[2]
     rot = jax.vmap(look_at_rotation)(jnp.asarray(views, jnp.float32))
     params = jnp.concatenate([rot.reshape(bsz, 9), views[:, :3], states.origin,
                               jnp.zeros((bsz, 1), jnp.float32)], 1)  # (B, 16)
     hw = depths.shape[1:]
     rule = dict(shape=tuple(shape), voxel=states.voxel, intr=cam.intrinsics, hw=hw,
-                masked_gather=masked_gather)
+                masked_gather=masked_gather, round_asm=round_asm and not interpret)
     if tile is None:
-        kernel = functools.partial(_kernel, block=block, order=order, **rule)
+        kernel = functools.partial(_kernel, block=block, order=order, storage=storage, **rule)
         grid = (bsz, pl.cdiv(n, block))
     else:
         kernel = functools.partial(_tiled_kernel, tile=tuple(tile), **rule)

@@ -124,7 +124,17 @@ def test_invalid_grid_config(kw):
 
 
 PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(tile=(32, 16)),
-                dict(masked_gather=True)]
+                dict(masked_gather=True), dict(order="yzx", storage="yzx"),
+                dict(order="xyz", storage="yzx"), dict(round_asm=True)]
+
+
+def _to_storage(labels, form):
+    """(B, X, Y, Z) labels in the storage order the form reads ((B, Y, Z, X) for "yzx")."""
+    return jnp.transpose(labels, (0, 2, 3, 1)) if form.get("storage") == "yzx" else labels
+
+
+def _from_storage(labels, form):
+    return np.transpose(labels, (0, 3, 1, 2)) if form.get("storage") == "yzx" else labels
 
 
 @pytest.mark.parametrize("form", PALLAS_FORMS)
@@ -145,6 +155,7 @@ def test_pallas_integration_kernel_lowers_for_cuda_through_triton(form):
     cam = lg.CameraConfig(width=64, height=36)
     scenes = lg.sample_scenes(jax.random.PRNGKey(3), lg.SceneConfig(), 2)
     states = jax.vmap(lg.init_grid)(scenes)
+    states = states.replace(labels=_to_storage(states.labels, form))
     views = jax.vmap(lg.initial_viewpoint)(scenes)
     depths = jnp.zeros((2, cam.height, cam.width), jnp.float32)
     target = "__gpu$xla.gpu.triton"
@@ -177,12 +188,14 @@ def test_pallas_integration_kernel_equals_integrate(form):
     render = jax.vmap(lg.render, in_axes=(0, 0, None))
     depths = render(scenes, views, cam).depth
     ref = integ(states, depths, views, cam)
-    got = integrate_batch(states, depths, views, cam, interpret=True, **form)
-    np.testing.assert_array_equal(np.asarray(got.labels), np.asarray(ref.labels))
+    def run(st, d, v):
+        st = st.replace(labels=_to_storage(st.labels, form))
+        return _from_storage(np.asarray(integrate_batch(st, d, v, cam, interpret=True,
+                                                        **form).labels), form)
+
+    np.testing.assert_array_equal(run(states, depths, views), np.asarray(ref.labels))
     # a second frame from elsewhere on top: labels only rise, as in integrate
     views2 = views.at[:, 1].add(0.15)
     depths2 = render(scenes, views2, cam).depth
-    np.testing.assert_array_equal(
-        np.asarray(integrate_batch(ref, depths2, views2, cam, interpret=True,
-                                   **form).labels),
-        np.asarray(integ(ref, depths2, views2, cam).labels))
+    np.testing.assert_array_equal(run(ref, depths2, views2),
+                                  np.asarray(integ(ref, depths2, views2, cam).labels))

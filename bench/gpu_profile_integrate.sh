@@ -10,18 +10,18 @@ mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem --format=csv > "$OUT/gpu.txt" 2>&1
 command -v ncu >> "$OUT/gpu.txt" 2>&1
-timeout 240 python bench/integrate_forms.py --batch 1024 \
+timeout 220 python bench/integrate_forms.py --batch 1024 \
   --forms redirected,diag_one_division,diag_no_gather,diag_memory_only,yzx_storage,pallas,pallas_masked,pallas_round_asm,pallas_masked_round_asm,pallas_yzx_storage,pallas_yzx_storage_fast \
   --out "$OUT/integrate_forms_gpu_diag_1024.json" > "$OUT/forms.log" 2>&1
 echo "forms rc=$?"
-timeout 200 ncu --clock-control none --profile-from-start off \
+timeout 150 ncu --clock-control none --profile-from-start off \
   --section SpeedOfLight --section MemoryWorkloadAnalysis --section Occupancy \
   --section LaunchStats --section WarpStateStats --section SchedulerStats \
   --section ComputeWorkloadAnalysis --section InstructionStats \
   python bench/profile_integrate.py --batch 1024 --calls 1 \
-  --forms shipped,pallas,pallas_masked,pallas_yzx_storage_fast > "$OUT/ncu.txt" 2>&1
+  --forms shipped,pallas,pallas_yzx_storage_fast > "$OUT/ncu.txt" 2>&1
 echo "ncu rc=$?"
 XLA_FLAGS="--xla_dump_to=$OUT/xla --xla_dump_hlo_module_re=.*integrate.*" \
-  timeout 90 python bench/profile_integrate.py --batch 1024 --calls 1 --forms shipped \
+  timeout 60 python bench/profile_integrate.py --batch 1024 --calls 1 --forms shipped \
   > "$OUT/xla_dump.log" 2>&1
 echo "xla_dump rc=$?"

@@ -31,7 +31,9 @@ def test_c_mujoco_settle_leaves_objects_at_rest_inside(scenes):
 @pytest.mark.slow
 def test_mjx_settle_leaves_objects_at_rest_inside():
     scenes = sample_scenes(jax.random.PRNGKey(7), n=2)
-    after, rep = physics.settle_mjx(scenes, steps=150)
+    # settle_mjx's default length: at 150 steps an object of this seed still bounced at 0.12 m/s
+    # on one x86 CPU and not on another (float order), at 200 and 300 both were at rest
+    after, rep = physics.settle_mjx(scenes)
     assert np.all(np.asarray(rep.max_speed) < 1e-2), np.asarray(rep.max_speed)
     assert np.all(np.asarray(rep.contained))
     assert np.all(np.asarray(rep.displacement) < 5e-3)

@@ -2,7 +2,7 @@
 # One device call: where the voxel integration's time goes on the GPU (issue 7).
 # First the timing study of the diagnostics and candidates at 1024 scenes, then hardware
 # counters (Nsight Compute, clocks left alone) of the shipped XLA kernel and Pallas kernels,
-# then XLA's optimized HLO and PTX of the shipped form. Everything lands in $OUT.
+# then (XLA_DUMP=1) XLA's optimized HLO and PTX of the shipped form; FORMS= picks the study's forms. Everything lands in $OUT.
 # Run on the device after the wheel install line: bash bench/gpu_profile_integrate.sh
 set -u
 OUT=${OUT:-out/profile}
@@ -11,16 +11,17 @@ export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem --format=csv > "$OUT/gpu.txt" 2>&1
 command -v ncu >> "$OUT/gpu.txt" 2>&1
 timeout 220 python bench/integrate_forms.py --batch 1024 \
-  --forms redirected,diag_one_division,diag_no_gather,diag_memory_only,yzx_storage,pallas,pallas_masked,pallas_round_asm,pallas_masked_round_asm,pallas_yzx_storage,pallas_yzx_storage_fast \
+  --forms ${FORMS:-redirected,diag_no_gather,diag_memory_only,pallas,pallas_masked,pallas_round_asm,pallas_yzx_storage,pallas_yzx_storage_fast} \
   --out "$OUT/integrate_forms_gpu_diag_1024.json" > "$OUT/forms.log" 2>&1
 echo "forms rc=$?"
-timeout 150 ncu --clock-control none --profile-from-start off \
+timeout 120 ncu --clock-control none --profile-from-start off \
   --section SpeedOfLight --section MemoryWorkloadAnalysis --section Occupancy \
   --section LaunchStats --section WarpStateStats --section SchedulerStats \
   --section ComputeWorkloadAnalysis --section InstructionStats \
   python bench/profile_integrate.py --batch 1024 --calls 1 \
-  --forms shipped,pallas,pallas_yzx_storage_fast > "$OUT/ncu.txt" 2>&1
+  --forms shipped,pallas_yzx_storage_fast > "$OUT/ncu.txt" 2>&1
 echo "ncu rc=$?"
+[ -n "${XLA_DUMP:-}" ] || exit 0
 XLA_FLAGS="--xla_dump_to=$OUT/xla --xla_dump_hlo_module_re=.*integrate.*" \
   timeout 60 python bench/profile_integrate.py --batch 1024 --calls 1 --forms shipped \
   > "$OUT/xla_dump.log" 2>&1

@@ -2,7 +2,8 @@
 # One device call: where the voxel integration's time goes on the GPU (issue 7).
 # First the timing study of the diagnostics and candidates at 1024 scenes, then hardware
 # counters (Nsight Compute, clocks left alone) of the shipped XLA kernel and Pallas kernels,
-# then (XLA_DUMP=1) XLA's optimized HLO and PTX of the shipped form; FORMS= picks the study's forms. Everything lands in $OUT.
+# then (XLA_DUMP=1) XLA's optimized HLO and PTX of the shipped form. FORMS= picks the study's
+# forms. Everything lands in $OUT.
 # Run on the device after the wheel install line: bash bench/gpu_profile_integrate.sh
 set -u
 OUT=${OUT:-out/profile}

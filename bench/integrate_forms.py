@@ -32,6 +32,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from common import (block, copy_bandwidth, parser, pipelined, sync_latency,  # noqa: E402
                     timeit, write)
+from integrate_pallas import from_storage, to_storage  # noqa: E402
 
 import lgas_jax as lg  # noqa: E402
 from lgas_jax._src import voxels as V  # noqa: E402
@@ -215,7 +216,7 @@ def main():
     floor_pipelined_s = floor_bytes / (bw["pipelined_GBps"] * 1e9)
     ref = None
     out = {}
-    yzx = states.replace(labels=jnp.transpose(states.labels, (0, 2, 3, 1)))
+    yzx = states.replace(labels=to_storage(states.labels, "yzx"))
     forms = dict(FORMS)
     if jax.default_backend() == "gpu":
         from integrate_pallas import integrate_batch
@@ -240,7 +241,7 @@ def main():
         compile_s = time.perf_counter() - t0
         labels = np.asarray(compiled(st, depths, views).labels)
         if name in YZX_STORAGE:
-            labels = np.transpose(labels, (0, 3, 1, 2))
+            labels = from_storage(labels, "yzx")
         if args.hlo_dir:
             os.makedirs(args.hlo_dir, exist_ok=True)
             with open(os.path.join(args.hlo_dir, f"{name}_{args.batch}.hlo.txt"), "w") as fh:

@@ -102,6 +102,16 @@ def _label_address(ix, iy, iz, shape, storage):
     raise ValueError(f"storage must be 'xyz' or 'yzx', got {storage!r}")
 
 
+def to_storage(labels, storage: str):
+    """(B, X, Y, Z) labels in ``storage`` order ("yzx": (B, Y, Z, X)); NumPy or JAX arrays."""
+    return labels.transpose(0, 2, 3, 1) if storage == "yzx" else labels
+
+
+def from_storage(labels, storage: str):
+    """``to_storage`` undone: (B, X, Y, Z) labels."""
+    return labels.transpose(0, 3, 1, 2) if storage == "yzx" else labels
+
+
 def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, order, storage,
             **rule):
     """``block`` voxels a program, a flat range in ``order``, labels stored in ``storage``
@@ -114,6 +124,8 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, order, 
     # the output is a fresh buffer and a masked lane of interpret mode writes it uninitialized.
     off = jnp.minimum(off, n - 1)
     ix, iy, iz = _voxel_index(off, shape, order)
+    # visited in storage order the address is the offset itself, written so that Triton sees the
+    # label bytes of a program as one contiguous range
     addr = off if order == storage else _label_address(ix, iy, iz, shape, storage)
     out_ref[b, addr] = _new_labels(params_ref, depth_ref, b, ix, iy, iz, labels_ref[b, addr],
                                    **rule)

@@ -18,7 +18,10 @@ import sys
 import jax
 
 sys.path.insert(0, os.path.dirname(__file__))
-from integrate_forms import BATCH_FORMS, FORMS, batch_inputs  # noqa: E402
+from integrate_forms import BATCH_FORMS, FORMS, YZX_STORAGE, batch_inputs  # noqa: E402
+from integrate_pallas import to_storage  # noqa: E402
+
+import lgas_jax as lg  # noqa: E402
 
 
 @contextlib.contextmanager
@@ -38,8 +41,6 @@ def profiled():
 
 
 def main():
-    import lgas_jax as lg
-
     p = argparse.ArgumentParser(description="integration kernels for a profiler")
     p.add_argument("--batch", type=int, default=1024)
     p.add_argument("--calls", type=int, default=3)
@@ -59,11 +60,13 @@ def main():
         elif name not in BATCH_FORMS:
             p.error(f"--forms: unknown {name!r}; known: {sorted(FORMS) + sorted(BATCH_FORMS)}")
     for name, f in fns.items():
-        jax.block_until_ready(f(states, depths, views, cam).labels)
+        st = (states.replace(labels=to_storage(states.labels, "yzx")) if name in YZX_STORAGE
+              else states)
+        jax.block_until_ready(f(st, depths, views, cam).labels)
         with profiled():
             for _ in range(args.calls):
-                jax.block_until_ready(f(states, depths, views, cam).labels)
-        print(name, states.labels.shape, flush=True)
+                jax.block_until_ready(f(st, depths, views, cam).labels)
+        print(name, st.labels.shape, flush=True)
 
 
 if __name__ == "__main__":

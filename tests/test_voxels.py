@@ -128,15 +128,6 @@ PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(
                 dict(order="xyz", storage="yzx"), dict(round_asm=True)]
 
 
-def _to_storage(labels, form):
-    """(B, X, Y, Z) labels in the storage order the form reads ((B, Y, Z, X) for "yzx")."""
-    return jnp.transpose(labels, (0, 2, 3, 1)) if form.get("storage") == "yzx" else labels
-
-
-def _from_storage(labels, form):
-    return np.transpose(labels, (0, 3, 1, 2)) if form.get("storage") == "yzx" else labels
-
-
 @pytest.mark.parametrize("form", PALLAS_FORMS)
 def test_pallas_integration_kernel_lowers_for_cuda_through_triton(form):
     """The Pallas kernel passes the Pallas Triton lowering for CUDA, on this CPU (jax.export
@@ -148,14 +139,14 @@ def test_pallas_integration_kernel_lowers_for_cuda_through_triton(form):
     from jax import export
 
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "bench"))
-    from integrate_pallas import integrate_batch
+    from integrate_pallas import integrate_batch, to_storage
 
     import lgas_jax as lg
 
     cam = lg.CameraConfig(width=64, height=36)
     scenes = lg.sample_scenes(jax.random.PRNGKey(3), lg.SceneConfig(), 2)
     states = jax.vmap(lg.init_grid)(scenes)
-    states = states.replace(labels=_to_storage(states.labels, form))
+    states = states.replace(labels=to_storage(states.labels, form.get("storage", "xyz")))
     views = jax.vmap(lg.initial_viewpoint)(scenes)
     depths = jnp.zeros((2, cam.height, cam.width), jnp.float32)
     target = "__gpu$xla.gpu.triton"
@@ -175,7 +166,7 @@ def test_pallas_integration_kernel_equals_integrate(form):
     import sys
 
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "bench"))
-    from integrate_pallas import BLOCK, integrate_batch
+    from integrate_pallas import BLOCK, from_storage, integrate_batch, to_storage
 
     import lgas_jax as lg
 
@@ -188,10 +179,12 @@ def test_pallas_integration_kernel_equals_integrate(form):
     render = jax.vmap(lg.render, in_axes=(0, 0, None))
     depths = render(scenes, views, cam).depth
     ref = integ(states, depths, views, cam)
+    storage = form.get("storage", "xyz")
+
     def run(st, d, v):
-        st = st.replace(labels=_to_storage(st.labels, form))
-        return _from_storage(np.asarray(integrate_batch(st, d, v, cam, interpret=True,
-                                                        **form).labels), form)
+        st = st.replace(labels=to_storage(st.labels, storage))
+        return from_storage(np.asarray(integrate_batch(st, d, v, cam, interpret=True,
+                                                       **form).labels), storage)
 
     np.testing.assert_array_equal(run(states, depths, views), np.asarray(ref.labels))
     # a second frame from elsewhere on top: labels only rise, as in integrate

@@ -11,8 +11,8 @@ mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem --format=csv > "$OUT/gpu.txt" 2>&1
 command -v ncu >> "$OUT/gpu.txt" 2>&1
-timeout 220 python bench/integrate_forms.py --batch 1024 \
-  --forms ${FORMS:-redirected,diag_no_gather,diag_memory_only,pallas,pallas_masked,pallas_round_asm,pallas_yzx_storage,pallas_yzx_storage_fast} \
+timeout 260 python bench/integrate_forms.py --batch 1024 \
+  --forms ${FORMS:-redirected,diag_no_gather,diag_memory_only,pallas,pallas_masked,pallas_round_asm,pallas_yzx_storage,pallas_yzx_storage_fast,pallas_rows_16,pallas_rows_yzx_8_fast} \
   --out "$OUT/integrate_forms_gpu_diag_1024.json" > "$OUT/forms.log" 2>&1
 echo "forms rc=$?"
 timeout 120 ncu --clock-control none --profile-from-start off \

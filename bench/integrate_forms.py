@@ -178,7 +178,10 @@ BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                "pallas_masked_round_asm": dict(block=1024, masked_gather=True, round_asm=True),
                "pallas_yzx_storage": dict(block=1024, order="yzx", storage="yzx"),
                "pallas_yzx_storage_fast": dict(block=1024, order="yzx", storage="yzx",
-                                               masked_gather=True, round_asm=True)}
+                                               masked_gather=True, round_asm=True),
+               "pallas_rows_16": dict(rows=16),
+               "pallas_rows_yzx_8_fast": dict(rows=8, storage="yzx", masked_gather=True,
+                                              round_asm=True)}
 # forms that read and write the labels in (Y, Z, X) storage (the study transposes in and back)
 YZX_STORAGE = {"yzx_storage"} | {k for k, v in BATCH_FORMS.items() if v.get("storage") == "yzx"}
 

@@ -151,18 +151,44 @@ def _tiled_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, tile, **
                 _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, **rule), mask=ok)
 
 
+def _rows_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, rows, storage, **rule):
+    """A (rows, P) block a program: ``rows`` whole rows of the contiguous storage axis s2
+    (padded to P, the next power of 2, masked), storage axes (s0, s1, s2) = (x, y, z) for
+    "xyz" and (y, z, x) for "yzx". The index along s2 is an ``arange`` of its own and the row's
+    (s0, s1) is divided out once per row, not once a voxel, and Triton computes a voxel-centre
+    coordinate once per distinct index a thread holds; the float operations per voxel are the
+    other forms'."""
+    b, blk = pl.program_id(0), pl.program_id(1)
+    nx, ny, nz = shape
+    axes = "xyz" if storage == "xyz" else "yzx"
+    n = dict(x=nx, y=ny, z=nz)
+    n0, n1, n2 = (n[a] for a in axes)
+    p2 = 1 << (n2 - 1).bit_length()
+    row = (blk * rows + jnp.arange(rows, dtype=jnp.int32))[:, None]
+    j2 = jnp.arange(p2, dtype=jnp.int32)[None, :]
+    ok = (row < n0 * n1) & (j2 < n2)
+    row_in = jnp.minimum(row, n0 * n1 - 1)
+    idx = dict(zip(axes, (jax.lax.div(row_in, n1), jax.lax.rem(row_in, n1), j2)))
+    addr = row * n2 + j2
+    lab = plgpu.load(labels_ref.at[b, addr], mask=ok, other=V.OUTSIDE)
+    new = _new_labels(params_ref, depth_ref, b, idx["x"], idx["y"], idx["z"], lab, **rule)
+    plgpu.store(out_ref.at[b, addr], new, mask=ok)
+
+
 @functools.partial(jax.jit, static_argnames=("cam", "interpret", "block", "order",
                                              "num_warps", "tile", "masked_gather", "storage",
-                                             "round_asm"))
+                                             "round_asm", "rows"))
 def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
                     block: int = BLOCK, order: str = "xyz", num_warps: int = 4,
                     tile: tuple | None = None, masked_gather: bool = False,
-                    storage: str = "xyz", round_asm: bool = False):
+                    storage: str = "xyz", round_asm: bool = False,
+                    rows: int | None = None):
     """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
     voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``); or, with
     ``tile`` = (BYZ, BX) (powers of 2), one such tile a program (``_tiled_kernel``);
     ``masked_gather``, ``round_asm``: see ``_new_labels`` (``round_asm`` is ignored in
-    interpret mode). ``storage="yzx"``: the labels are stored (B, Y, Z, X), x fastest (the
+    interpret mode). ``rows`` (a power of 2): one ``_rows_kernel`` block a program
+    instead. ``storage="yzx"``: the labels are stored (B, Y, Z, X), x fastest (the
     camera's depth axis: a warp's lanes then gather the same few pixels and touch contiguous
     label bytes), and so is the result; the study's bound on changing the grid's layout.
     The labels go to a new buffer: aliasing them to the input would make XLA copy the
@@ -184,7 +210,11 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
     hw = depths.shape[1:]
     rule = dict(shape=tuple(shape), voxel=states.voxel, intr=cam.intrinsics, hw=hw,
                 masked_gather=masked_gather, round_asm=round_asm and not interpret)
-    if tile is None:
+    if rows is not None:
+        kernel = functools.partial(_rows_kernel, rows=rows, storage=storage, **rule)
+        n2 = shape[2] if storage == "xyz" else shape[0]
+        grid = (bsz, pl.cdiv(n // n2, rows))
+    elif tile is None:
         kernel = functools.partial(_kernel, block=block, order=order, storage=storage, **rule)
         grid = (bsz, pl.cdiv(n, block))
     else:

@@ -125,7 +125,8 @@ def test_invalid_grid_config(kw):
 
 PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(tile=(32, 16)),
                 dict(masked_gather=True), dict(order="yzx", storage="yzx"),
-                dict(order="xyz", storage="yzx"), dict(round_asm=True)]
+                dict(order="xyz", storage="yzx"), dict(round_asm=True),
+                dict(rows=16), dict(rows=8, storage="yzx", masked_gather=True)]
 
 
 @pytest.mark.parametrize("form", PALLAS_FORMS)

@@ -12,7 +12,7 @@ export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem --format=csv > "$OUT/gpu.txt" 2>&1
 command -v ncu >> "$OUT/gpu.txt" 2>&1
 timeout 260 python bench/integrate_forms.py --batch 1024 \
-  --forms ${FORMS:-redirected,diag_no_gather,diag_memory_only,pallas,pallas_masked,pallas_round_asm,pallas_yzx_storage,pallas_yzx_storage_fast,pallas_rows_16,pallas_rows_yzx_8_fast} \
+  --forms ${FORMS:-diag_no_gather,diag_memory_only,pallas,pallas_masked_round_asm,pallas_yzx_storage_fast,pallas_runs_10,pallas_runs_10_w1_fast,pallas_runs_10_w1_lean,pallas_runs_25_w1_lean,pallas_runs_10_lean,pallas_runs_5_b512_lean} \
   --out "$OUT/integrate_forms_gpu_diag_1024.json" > "$OUT/forms.log" 2>&1
 echo "forms rc=$?"
 timeout 120 ncu --clock-control none --profile-from-start off \
@@ -20,7 +20,7 @@ timeout 120 ncu --clock-control none --profile-from-start off \
   --section LaunchStats --section WarpStateStats --section SchedulerStats \
   --section ComputeWorkloadAnalysis --section InstructionStats \
   python bench/profile_integrate.py --batch 1024 --calls 1 \
-  --forms shipped,pallas_yzx_storage_fast > "$OUT/ncu.txt" 2>&1
+  --forms shipped,${NCU_FORM:-pallas_runs_25_w1_lean} > "$OUT/ncu.txt" 2>&1
 echo "ncu rc=$?"
 [ -n "${XLA_DUMP:-}" ] || exit 0
 XLA_FLAGS="--xla_dump_to=$OUT/xla --xla_dump_hlo_module_re=.*integrate.*" \

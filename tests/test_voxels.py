@@ -126,7 +126,9 @@ def test_invalid_grid_config(kw):
 PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(tile=(32, 16)),
                 dict(masked_gather=True), dict(order="yzx", storage="yzx"),
                 dict(order="xyz", storage="yzx"), dict(round_asm=True),
-                dict(rows=16), dict(rows=8, storage="yzx", masked_gather=True)]
+                dict(rows=16), dict(rows=8, storage="yzx", masked_gather=True),
+                dict(block=128, run=10), dict(block=128, run=25, masked_gather=True, lean=True),
+                dict(block=512, run=5, lean=True)]
 
 
 @pytest.mark.parametrize("form", PALLAS_FORMS)

@@ -196,6 +196,8 @@ BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                                            masked_gather=True, round_asm=True, lean=True),
                "pallas_runs_5_b512_lean": dict(block=512, run=5, num_warps=4,
                                                masked_gather=True, round_asm=True, lean=True),
+               "pallas_library": dict(block=128, run=25, num_warps=1, masked_gather=True,
+                                      round_asm=True, lean=True, traced_intrinsics=True),
                "pallas_rows_16": dict(rows=16),
                "pallas_rows_yzx_8_fast": dict(rows=8, storage="yzx", masked_gather=True,
                                               round_asm=True)}

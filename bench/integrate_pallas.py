@@ -18,26 +18,11 @@ import jax.numpy as jnp
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as plgpu
 
+from lgas_jax._src import integrate_gpu as G
 from lgas_jax._src import voxels as V
 from lgas_jax._src.camera import look_at_rotation
 
 BLOCK = 1024
-
-
-def _round_half_even(x):
-    """jnp.round (half to even), which Pallas Triton does not lower; x - floor(x) is exact."""
-    fl = jnp.floor(x)
-    frac = x - fl
-    odd = (fl - 2.0 * jnp.floor(fl * 0.5)) == 1.0
-    return fl + jnp.where((frac > 0.5) | ((frac == 0.5) & odd), 1.0, 0.0)
-
-
-def _round_even_asm(x):
-    """jnp.round (half to even) in one PTX instruction (``cvt.rni``) instead of the ~10 of
-    ``_round_half_even``; GPU only (interpret mode cannot run PTX)."""
-    return plgpu.elementwise_inline_asm(
-        "cvt.rni.f32.f32 $0, $1;", args=[x], constraints="=r,r", pack=1,
-        result_shape_dtypes=[jax.ShapeDtypeStruct(x.shape, x.dtype)])[0]
 
 
 def _voxel_index(off, shape, order):
@@ -58,65 +43,20 @@ def _voxel_index(off, shape, order):
 def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw,
                 masked_gather=False, round_asm=False):
     """The rule of ``voxels.integrate_rt`` for voxels (ix, iy, iz) (int32, any one shape) with
-    labels ``lab`` of scene ``b``: the updated labels, written with the same float operations.
+    labels ``lab`` of scene ``b`` (``integrate_gpu.labels_at``): the updated labels.
     masked_gather: read the depth only where it can change the label (in view and inside the
-    shelf: about 38% of the voxels of a batch, half the grid lies outside smaller shelves);
-    the other lanes' value never reaches the result, so the labels stay the same.
-    round_asm: round with ``_round_even_asm`` (same values; the caller passes False in
-    interpret mode)."""
-    p = _params(params_ref, b)
-    x, y, z = (_centre(p, a, i, voxel) for a, i in enumerate((ix, iy, iz)))
-    return _labels_at(p, depth_ref, b, x, y, z, lab, voxel=voxel, intr=intr, hw=hw,
-                      masked_gather=masked_gather, round_asm=round_asm)
+    shelf: about 38% of the voxels of a batch, half the grid lies outside smaller shelves).
+    round_asm: one-instruction round (the caller passes False in interpret mode)."""
+    p = [params_ref[b, j] for j in range(15)]  # scalar loads: Triton wants power-of-2 vectors
 
+    def load_depth(pix, mask):
+        if mask is None:
+            return depth_ref[b, pix]
+        return plgpu.load(depth_ref.at[b, pix], mask=mask, other=0.0)
 
-def _params(params_ref, b):
-    """Scene ``b``'s rotation (9, row-major), position (3), grid origin (3): scalar loads, since
-    Triton wants power-of-2 vector shapes (the row has one pad)."""
-    return [params_ref[b, j] for j in range(15)]
-
-
-def _centre(p, axis, i, voxel):
-    """Voxel-centre coordinate minus the camera's along ``axis`` for grid indices ``i``."""
-    return p[12 + axis] + (i.astype(jnp.float32) + 0.5) * voxel - p[9 + axis]
-
-
-def _labels_at(p, depth_ref, b, x, y, z, lab, *, voxel, intr, hw, masked_gather=False,
-               round_asm=False, lean=False):
-    """``_new_labels`` from the voxel centres minus the camera (x, y, z), any shapes that
-    broadcast to ``lab``'s. lean: the same values in fewer instructions: the pixel tests and
-    the pixel index on the rounded floats (exact below 2**24; one conversion, no clip where
-    the gather is masked, since a masked lane reads nothing), and the label rule as
-    max(lab, obs | lab >> 31) in int32 (OUTSIDE = -1 is all ones, so it absorbs obs)."""
-    fx, fy, cx, cy = intr
-    height, width = hw
-    pcx, pcy, z = (x * p[c] + y * p[3 + c] + z * p[6 + c] for c in range(3))
-    zs = jnp.where(z > 1e-6, z, 1e-6)
-    rnd = _round_even_asm if round_asm else _round_half_even
-    ur, vr = rnd(fx * pcx / zs + cx), rnd(fy * pcy / zs + cy)
-    if lean:
-        in_img = (ur >= 0) & (ur < width) & (vr >= 0) & (vr < height) & (z > 1e-3)
-        if not masked_gather:
-            ur, vr = jnp.clip(ur, 0, width - 1), jnp.clip(vr, 0, height - 1)
-        pix = (vr * width + ur).astype(jnp.int32)
-    else:
-        ui, vi = ur.astype(jnp.int32), vr.astype(jnp.int32)
-        in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
-        pix = jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
-    if masked_gather:
-        d = plgpu.load(depth_ref.at[b, pix], mask=in_img & (lab != V.OUTSIDE), other=0.0)
-    else:
-        d = depth_ref[b, pix]
-    d = jnp.where(d > 0, d, jnp.inf)
-    half = voxel / 2
-    occupied = in_img & (jnp.abs(z - d) <= half)
-    free = in_img & (z < d - half)
-    if lean:
-        lab32 = lab.astype(jnp.int32)
-        obs = occupied.astype(jnp.int32) * V.OCCUPIED + free.astype(jnp.int32) * V.FREE
-        return jnp.maximum(lab32, obs | (lab32 >> 31)).astype(jnp.int8)
-    obs = jnp.where(occupied, V.OCCUPIED, jnp.where(free, V.FREE, V.UNKNOWN)).astype(jnp.int8)
-    return jnp.where(lab == V.OUTSIDE, lab, jnp.maximum(lab, obs))
+    x, y, z = (G.centre(p, a, i, voxel) for a, i in enumerate((ix, iy, iz)))
+    return G.labels_at(p, load_depth, x, y, z, lab, voxel=voxel, intr=intr, hw=hw,
+                       masked_gather=masked_gather, round_asm=round_asm)
 
 
 def _label_address(ix, iy, iz, shape, storage):
@@ -157,26 +97,6 @@ def _kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, order, 
     addr = off if order == storage else _label_address(ix, iy, iz, shape, storage)
     out_ref[b, addr] = _new_labels(params_ref, depth_ref, b, ix, iy, iz, labels_ref[b, addr],
                                    **rule)
-
-
-def _runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run, **rule):
-    """``block`` consecutive (y, z) storage positions a program (lanes along z: contiguous label
-    bytes, as in the shipped (X, Y, Z) storage), each for a run of ``run`` voxels along x (a
-    label 1,400 bytes further each, another contiguous range of the warp): the index division,
-    the y and z centres and the scene's parameters are paid once a run instead of once a voxel.
-    The label addresses are clamped, not masked, as in ``_kernel``: then Triton keeps one
-    layout and no shared-memory conversion."""
-    b, blk, xr = pl.program_id(0), pl.program_id(1), pl.program_id(2)
-    nx, ny, nz = shape
-    q = jnp.minimum(blk * block + jnp.arange(block, dtype=jnp.int32), ny * nz - 1)
-    iy, iz = jax.lax.div(q, nz), jax.lax.rem(q, nz)
-    p = _params(params_ref, b)
-    y, z = _centre(p, 1, iy, rule["voxel"]), _centre(p, 2, iz, rule["voxel"])
-    for k in range(run):
-        ix = jnp.minimum(xr * run + k, nx - 1)
-        addr = ix * (ny * nz) + q
-        x = _centre(p, 0, ix, rule["voxel"])
-        out_ref[b, addr] = _labels_at(p, depth_ref, b, x, y, z, labels_ref[b, addr], **rule)
 
 
 def _tiled_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, tile, **rule):
@@ -225,19 +145,23 @@ def _rows_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, rows, sto
 
 @functools.partial(jax.jit, static_argnames=("cam", "interpret", "block", "order",
                                              "num_warps", "tile", "masked_gather", "storage",
-                                             "round_asm", "rows", "run", "lean"))
+                                             "round_asm", "rows", "run", "lean",
+                                             "traced_intrinsics"))
 def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
                     block: int = BLOCK, order: str = "xyz", num_warps: int = 4,
                     tile: tuple | None = None, masked_gather: bool = False,
                     storage: str = "xyz", round_asm: bool = False,
-                    rows: int | None = None, run: int | None = None, lean: bool = False):
+                    rows: int | None = None, run: int | None = None, lean: bool = False,
+                    traced_intrinsics: bool = False):
     """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
     voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``); or, with
     ``tile`` = (BYZ, BX) (powers of 2), one such tile a program (``_tiled_kernel``);
     ``masked_gather``, ``round_asm``: see ``_new_labels`` (``round_asm`` is ignored in
     interpret mode). ``rows`` (a power of 2): one ``_rows_kernel`` block a program
     instead; ``run``: ``block`` (y, z) positions times ``run`` voxels along x a program
-    (``_runs_kernel``). ``storage="yzx"``: the labels are stored (B, Y, Z, X), x fastest (the
+    (``integrate_gpu.runs_kernel``, the library's; ``lean`` there; ``traced_intrinsics``:
+    the intrinsics read from the parameters, as the library does). ``storage="yzx"``: the
+    labels are stored (B, Y, Z, X), x fastest (the
     camera's depth axis: a warp's lanes then gather the same few pixels and touch contiguous
     label bytes), and so is the result; the study's bound on changing the grid's layout.
     The labels go to a new buffer: aliasing them to the input would make XLA copy the
@@ -259,16 +183,18 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
     hw = depths.shape[1:]
     rule = dict(shape=tuple(shape), voxel=states.voxel, intr=cam.intrinsics, hw=hw,
                 masked_gather=masked_gather, round_asm=round_asm and not interpret)
-    if lean:
-        if run is None:
-            raise ValueError("lean is a form of the run kernel only")
-        rule["lean"] = True
-    if run is not None:
+    if run is not None:  # the library's kernel (lgas_jax/_src/integrate_gpu.py), vmapped
         if storage != "xyz":
             raise ValueError("run forms read (X, Y, Z) storage only")
-        kernel = functools.partial(_runs_kernel, block=block, run=run, **rule)
-        grid = (bsz, pl.cdiv(shape[1] * shape[2], block), pl.cdiv(shape[0], run))
-    elif rows is not None:
+        one = functools.partial(G.integrate_rt_pallas, interpret=interpret, block=block,
+                                run=run, num_warps=num_warps, masked_gather=masked_gather,
+                                round_asm=round_asm, lean=lean,
+                                static_intrinsics=not traced_intrinsics)
+        return jax.vmap(one, in_axes=(0, 0, 0, 0) + (None,) * 4)(
+            states, depths, rot, views[:, :3], *cam.intrinsics)
+    if lean:
+        raise ValueError("lean is a form of the run kernel only")
+    if rows is not None:
         kernel = functools.partial(_rows_kernel, rows=rows, storage=storage, **rule)
         n2 = shape[2] if storage == "xyz" else shape[0]
         grid = (bsz, pl.cdiv(n // n2, rows))

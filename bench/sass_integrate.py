@@ -78,14 +78,15 @@ def sass_of(ttir: str, num_warps: int, num_stages: int = 3) -> dict:
         cubin = os.path.join(tmp, "kernel.cubin")
         with open(cubin, "wb") as f:
             f.write(k.asm["cubin"])
-        run = lambda *a: subprocess.run([os.path.join(bin_dir, "cuobjdump"), *a, cubin],  # noqa: E731
-                                        capture_output=True, text=True, check=True).stdout
-        sass, usage = run("-sass"), run("-res-usage")
+        cuobjdump = os.path.join(bin_dir, "cuobjdump")
+        sass, usage = (subprocess.run([cuobjdump, flag, cubin], capture_output=True, text=True,
+                                      check=True).stdout for flag in ("-sass", "-res-usage"))
     ins = re.findall(r"/\*([0-9a-f]{4,})\*/\s+(?:@!?U?P\w+\s+)?([A-Z0-9_.]+)([^;]*);", sass)
     ops = collections.Counter(op for _, op, _ in ins if op != "NOP")
     # a backward branch would make some instructions run more than once a thread
     backward = sum(1 for addr, op, arg in ins if op == "BRA"
-                   and (m := re.search(r"0x([0-9a-f]+)", arg)) and int(m.group(1), 16) < int(addr, 16))
+                   and (m := re.search(r"0x([0-9a-f]+)", arg))
+                   and int(m.group(1), 16) < int(addr, 16))
     res = dict(re.findall(r"(REG|SHARED|LOCAL):(\d+)", usage))
     return dict(instructions=sum(ops.values()), registers=int(res.get("REG", 0)),
                 shared_bytes=int(res.get("SHARED", 0)), spill_bytes=int(res.get("LOCAL", 0)),

@@ -128,7 +128,8 @@ PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(
                 dict(order="xyz", storage="yzx"), dict(round_asm=True),
                 dict(rows=16), dict(rows=8, storage="yzx", masked_gather=True),
                 dict(block=128, run=10), dict(block=128, run=25, masked_gather=True, lean=True),
-                dict(block=512, run=5, lean=True)]
+                dict(block=512, run=5, lean=True),
+                dict(block=128, run=25, masked_gather=True, lean=True, traced_intrinsics=True)]
 
 
 @pytest.mark.parametrize("form", PALLAS_FORMS)
@@ -195,3 +196,66 @@ def test_pallas_integration_kernel_equals_integrate(form):
     depths2 = render(scenes, views2, cam).depth
     np.testing.assert_array_equal(run(ref, depths2, views2),
                                   np.asarray(integ(ref, depths2, views2, cam).labels))
+
+
+def test_library_pallas_kernel_equals_integrate_under_vmap():
+    """integrate_gpu.integrate_rt_pallas (one scene, vmapped at the edge, intrinsics traced
+    from its parameter row), in interpret mode, gives integrate's labels on two frames and
+    under a nested vmap; the rule is exact, so any float change to either side fails it."""
+    import lgas_jax as lg
+    from lgas_jax._src.camera import look_at_rotation
+    from lgas_jax._src.integrate_gpu import integrate_rt_pallas
+
+    cam = lg.CameraConfig(width=64, height=36)
+    scenes = lg.sample_scenes(jax.random.PRNGKey(5), lg.SceneConfig(), 2)
+    states = jax.vmap(lg.init_grid)(scenes)
+    views = jax.vmap(lg.initial_viewpoint)(scenes)
+    render = jax.vmap(lg.render, in_axes=(0, 0, None))
+    integ = jax.vmap(lg.integrate, in_axes=(0, 0, 0, None))
+
+    def pallas(st, d, v):
+        one = lambda s, dd, vv: integrate_rt_pallas(  # noqa: E731
+            s, dd, look_at_rotation(vv), vv[:3], *cam.intrinsics, interpret=True)
+        return jax.vmap(one)(st, d, v).labels
+
+    depths = render(scenes, views, cam).depth
+    ref = integ(states, depths, views, cam)
+    np.testing.assert_array_equal(np.asarray(pallas(states, depths, views)),
+                                  np.asarray(ref.labels))
+    views2 = views.at[:, 1].add(-0.2)
+    depths2 = render(scenes, views2, cam).depth
+    np.testing.assert_array_equal(np.asarray(pallas(ref, depths2, views2)),
+                                  np.asarray(integ(ref, depths2, views2, cam).labels))
+    nested = jax.vmap(pallas)(*jax.tree.map(lambda a: jnp.stack([a, a]), (ref, depths2, views2)))
+    np.testing.assert_array_equal(np.asarray(nested[1]),
+                                  np.asarray(integ(ref, depths2, views2, cam).labels))
+
+
+def test_integrate_kernel_choice(monkeypatch):
+    """LGAS_INTEGRATE_KERNEL=pallas: a CUDA lowering of integrate holds the Triton kernel and
+    no XLA gather, a CPU lowering none of it and the same labels; a bad name is a ValueError."""
+    from jax import export
+
+    import lgas_jax as lg
+    from lgas_jax._src import voxels
+
+    cam = lg.CameraConfig(width=64, height=36)
+    scenes = lg.sample_scenes(jax.random.PRNGKey(3), lg.SceneConfig(), 2)
+    states = jax.vmap(lg.init_grid)(scenes)
+    views = jax.vmap(lg.initial_viewpoint)(scenes)
+    depths = jax.vmap(lg.render, in_axes=(0, 0, None))(scenes, views, cam).depth
+    ref = jax.vmap(lg.integrate, in_axes=(0, 0, 0, None))(states, depths, views, cam).labels
+
+    monkeypatch.setenv("LGAS_INTEGRATE_KERNEL", "pallas")
+    f = jax.jit(jax.vmap(lambda s, d, v: lg.integrate(s, d, v, cam)))
+    target = "__gpu$xla.gpu.triton"
+    cuda = export.export(f, platforms=["cuda"],
+                         disabled_checks=[export.DisabledSafetyCheck.custom_call(target)])(
+        states, depths, views).mlir_module()
+    assert cuda.count(f"@{target}") == 1 and "stablehlo.gather" not in cuda
+    cpu = export.export(f, platforms=["cpu"])(states, depths, views).mlir_module()
+    assert target not in cpu and "stablehlo.gather" in cpu
+    np.testing.assert_array_equal(np.asarray(f(states, depths, views).labels), np.asarray(ref))
+    monkeypatch.setenv("LGAS_INTEGRATE_KERNEL", "triton")
+    with pytest.raises(ValueError, match="LGAS_INTEGRATE_KERNEL"):
+        voxels.integrate_kernel()

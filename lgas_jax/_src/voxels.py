@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -128,7 +129,37 @@ def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *
     """The integration rule of ``integrate`` (see there) for any camera: rotation (3, 3)
     camera-to-world (columns = OpenCV camera axes in the world frame), position (3,) world,
     fx, fy, cx, cy pinhole intrinsics (pixels); the image size is ``depth.shape`` (H, W);
-    zero_is_free: static, what a depth of 0 means (see ``integrate``)."""
+    zero_is_free: static, what a depth of 0 means (see ``integrate``).
+
+    On a CUDA GPU, with zero_is_free, the rule runs as one Pallas kernel
+    (``integrate_gpu.integrate_rt_pallas``, same labels, fewer instructions a voxel) when
+    ``integrate_kernel()`` says "pallas"; elsewhere, and otherwise, as the XLA form below."""
+    if zero_is_free and integrate_kernel() == "pallas":
+        from lgas_jax._src.integrate_gpu import integrate_rt_pallas
+
+        xla = functools.partial(_integrate_rt_xla, zero_is_free=True)
+        return jax.lax.platform_dependent(state, depth, rotation, position, fx, fy, cx, cy,
+                                          cuda=integrate_rt_pallas, default=xla)
+    return _integrate_rt_xla(state, depth, rotation, position, fx, fy, cx, cy,
+                             zero_is_free=zero_is_free)
+
+
+KERNELS = ("xla", "pallas")
+
+
+def integrate_kernel() -> str:
+    """Which form ``integrate_rt`` traces on CUDA GPUs: the environment variable
+    LGAS_INTEGRATE_KERNEL ("xla" or "pallas"; default "xla"), read when a function is traced
+    (a jitted function keeps the form it was first traced with)."""
+    kind = os.environ.get("LGAS_INTEGRATE_KERNEL", "xla")
+    if kind not in KERNELS:
+        raise ValueError(f"LGAS_INTEGRATE_KERNEL must be one of {KERNELS}, got {kind!r}")
+    return kind
+
+
+def _integrate_rt_xla(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *,
+                      zero_is_free: bool = True) -> VoxelState:
+    """``integrate_rt`` as one XLA fusion (any backend)."""
     voxel = state.voxel
     height, width = depth.shape
     rotation = jnp.asarray(rotation, jnp.float32)

@@ -92,11 +92,12 @@ def parser(name: str) -> argparse.ArgumentParser:
     return p
 
 
-def write(path: str, result: dict) -> None:
+def write(path: str, result: dict, echo: bool = True) -> None:
     result = dict(device=device_info(), time=time.strftime("%Y-%m-%d %H:%M:%S"), **result)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
         json.dump(result, f, indent=1)
     os.replace(tmp, path)
-    print(json.dumps(result, indent=1))
+    if echo:
+        print(json.dumps(result, indent=1))

@@ -14,7 +14,7 @@ source "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem --format=csv > "$WORK/gpu.txt" 2>&1
 command -v ncu >> "$WORK/gpu.txt" 2>&1
 step forms 240 python bench/integrate_forms.py --batch 1024 \
-  --forms ${FORMS:-diag_memory_only,pallas,pallas_masked_round_asm,pallas_yzx_storage_fast,pallas_runs_10,pallas_runs_10_w1_fast,pallas_runs_25_w1_lean,pallas_runs_25_b256_w2_lean,pallas_runs_50_w1_lean,pallas_library} \
+  --forms ${FORMS:-pallas_library,pallas_runs_25_w1_lean,pallas,pallas_masked_round_asm,pallas_runs_10,pallas_runs_10_w1_fast,pallas_runs_25_b256_w2_lean,pallas_yzx_storage_fast,pallas_runs_50_w1_lean,diag_memory_only} \
   --out "$WORK/bench/integrate_forms_gpu_runs_1024.json"
 step eval 170 env LGAS_INTEGRATE_KERNEL=pallas LGAS_COMPILE_CACHE=/tmp/lgas_eval_cache \
   python bench/eval_phases.py --out "$WORK/bench/eval_phases_pallas.json" -- \

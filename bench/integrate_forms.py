@@ -256,7 +256,17 @@ def main():
         unknown = wanted - set(FORMS) - set(BATCH_FORMS)  # Pallas forms: skipped off a GPU
         if unknown:
             p.error(f"--forms: unknown {sorted(unknown)}; known: {sorted(forms)}")
-        forms = {k: v for k, v in forms.items() if k in wanted}
+        # in the order asked (shipped first): a call cut off at its limit keeps the first ones
+        forms = {k: forms[k] for k in ["shipped", *args.forms.split(",")] if k in forms}
+    sync_s = sync_latency()
+
+    def save(echo):
+        write(args.out, dict(benchmark="integrate_forms", batch=args.batch,
+                             grid=list(states.labels.shape[1:]), image=f"{cam.width}x{cam.height}",
+                             in_view_fraction=frac, copy_bandwidth=bw, floor_bytes=floor_bytes,
+                             floor_s=floor_s, floor_pipelined_s=floor_pipelined_s,
+                             sync_latency_s=sync_s, forms=out), echo=echo)
+
     for name, fn in forms.items():
         st = yzx if name in YZX_STORAGE else states
         f = (jax.jit(fn, static_argnums=3) if name in BATCH_FORMS else
@@ -286,11 +296,11 @@ def main():
                          pipelined_s=q["median_s"],
                          fraction_of_floor_pipelined=floor_pipelined_s / q["median_s"],
                          **check)
-    write(args.out, dict(benchmark="integrate_forms", batch=args.batch,
-                         grid=list(states.labels.shape[1:]), image=f"{cam.width}x{cam.height}",
-                         in_view_fraction=frac, copy_bandwidth=bw, floor_bytes=floor_bytes,
-                         floor_s=floor_s, floor_pipelined_s=floor_pipelined_s,
-                         sync_latency_s=sync_latency(), forms=out))
+        save(echo=False)  # after each form: a run cut off at its limit keeps what finished
+        print(f"{name}: {out[name]['pipelined_s'] * 1e3:.3f} ms queued, "
+              f"{out[name].get('equal_to_shipped', out[name].get('differing_voxels'))}",
+              flush=True)
+    save(echo=True)
 
 
 if __name__ == "__main__":

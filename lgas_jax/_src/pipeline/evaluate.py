@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lgas_jax._src import distributed
+from lgas_jax._src import distributed, voxels
 from lgas_jax._src.language import PromptError, make_prompt, roi_for
 from lgas_jax._src.pipeline import methods as methods_lib
 from lgas_jax._src.pipeline import report
@@ -303,7 +303,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                     device=jax.devices()[0].platform, jax=jax.__version__,
                     setup_wall_seconds=setup_wall, compile_wall_seconds=compile_wall,
                     startup_wall_seconds=startup_wall, episodes_wall_seconds=episodes_wall,
-                    late_compile_seconds=late_compile, xla_options=xla_options or {})
+                    late_compile_seconds=late_compile, xla_options=xla_options or {},
+                    integrate_kernel=voxels.integrate_kernel())
     rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])
             for m in chosen]
     return EvalResult(rows=rows, episodes=episodes, settings=settings, compile_seconds=compile_s)

@@ -13,15 +13,15 @@ set -uo pipefail
 source "$(dirname "$0")/gpu_lib.sh"
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,clocks.mem --format=csv > "$WORK/gpu.txt" 2>&1
 command -v ncu >> "$WORK/gpu.txt" 2>&1
-step forms 240 python bench/integrate_forms.py --batch 1024 \
+step forms 210 python bench/integrate_forms.py --batch 1024 \
   --forms ${FORMS:-pallas_library,pallas_runs_25_w1_lean,pallas,pallas_masked_round_asm,pallas_runs_10,pallas_runs_10_w1_fast,pallas_runs_25_b256_w2_lean,pallas_yzx_storage_fast,pallas_runs_50_w1_lean,diag_memory_only} \
   --out "$WORK/bench/integrate_forms_gpu_runs_1024.json"
-step eval 170 env LGAS_INTEGRATE_KERNEL=pallas LGAS_COMPILE_CACHE=/tmp/lgas_eval_cache \
+step eval 150 env LGAS_INTEGRATE_KERNEL=pallas LGAS_COMPILE_CACHE=/tmp/lgas_eval_cache \
   python bench/eval_phases.py --out "$WORK/bench/eval_phases_pallas.json" -- \
   --n-scenes 100 --batch-size 100 --no-progress --out "$WORK/eval_pallas"
-step compare 30 python bench/compare_episodes.py results/gpu_eval_2/cold/episodes.csv \
+step compare 20 python bench/compare_episodes.py results/gpu_eval_2/cold/episodes.csv \
   "$WORK/eval_pallas/episodes.csv"
-step ncu 120 ncu --clock-control none --profile-from-start off \
+step ncu 90 ncu --clock-control none --profile-from-start off \
   --section SpeedOfLight --section MemoryWorkloadAnalysis --section Occupancy \
   --section LaunchStats --section WarpStateStats --section SchedulerStats \
   --section ComputeWorkloadAnalysis --section InstructionStats \

@@ -1,9 +1,10 @@
 """Voxel integration (the rule of ``voxels.integrate_rt``, zero_is_free) as one Pallas Triton
 kernel for CUDA GPUs: projection, depth gather and label update in one pass over the grid.
 
-Why a kernel of its own (BENCHMARKS.md, issue 7): XLA's fused form spends ~125 instructions a
-voxel (the flat index divided into (x, y, z), the centre rebuilt from it, a ten-operation round),
-which puts its issue bound at twice the memory floor. Here a program takes ``block`` consecutive
+Why a kernel of its own (BENCHMARKS.md, issue 7): the flat one-pass kernel, which ran as fast
+as XLA's fused form on the H100, spends 125 SASS instructions a voxel (the flat index divided
+into (x, y, z), the centre rebuilt from it, a ten-operation round), which puts its issue bound
+at twice the memory floor. Here a program takes ``block`` consecutive
 (y, z) storage positions (lanes along z: contiguous label bytes in the (X, Y, Z) storage) times
 a run of ``run`` voxels along x, so the division, the y and z centres and the scene's
 parameters are paid once a run; the round is one ``cvt.rni``; the depth is read only where it
@@ -21,7 +22,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-OUTSIDE, UNKNOWN, FREE, OCCUPIED = -1, 0, 1, 2  # voxels.py's labels (not imported: no cycle)
+from lgas_jax._src.voxels import FREE, OCCUPIED, OUTSIDE, UNKNOWN
+
 BLOCK, RUN, WARPS = 128, 25, 1  # (y, z) positions, x run, warps a program: fewest SASS a voxel
 
 

@@ -132,8 +132,9 @@ def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *
     zero_is_free: static, what a depth of 0 means (see ``integrate``).
 
     On a CUDA GPU, with zero_is_free, the rule runs as one Pallas kernel
-    (``integrate_gpu.integrate_rt_pallas``, same labels, fewer instructions a voxel) when
-    ``integrate_kernel()`` says "pallas"; elsewhere, and otherwise, as the XLA form below."""
+    (``integrate_gpu.integrate_rt_pallas``, same labels; BENCHMARKS.md has its instruction
+    count) when ``integrate_kernel()`` says "pallas"; elsewhere, and otherwise, as the XLA form
+    below."""
     if zero_is_free and integrate_kernel() == "pallas":
         from lgas_jax._src.integrate_gpu import integrate_rt_pallas
 

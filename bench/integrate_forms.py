@@ -191,6 +191,16 @@ BATCH_FORMS = {"pallas": dict(block=1024), "pallas_256": dict(block=256),
                                               masked_gather=True, round_asm=True, lean=True),
                "pallas_library": dict(block=128, run=25, num_warps=1, masked_gather=True,
                                       round_asm=True, lean=True, traced_intrinsics=True),
+               # x steps whose loads go out together (runs_kernel's group): latency, not issue
+               **{f"pallas_library_g{g}{suffix}": dict(
+                   block=b, run=25, num_warps=w, group=g, masked_gather=True, round_asm=True,
+                   lean=True, traced_intrinsics=True)
+                  for g in (5, 10, 25) for suffix, b, w in (("", 128, 1), ("_b32", 32, 1),
+                                                            ("_b64_w2", 64, 2),
+                                                            ("_b128_w4", 128, 4))},
+               "pallas_library_g25_b32_r50": dict(block=32, run=50, num_warps=1, group=25,
+                                                  masked_gather=True, round_asm=True, lean=True,
+                                                  traced_intrinsics=True),
                "pallas_rows_16": dict(rows=16),
                "pallas_rows_yzx_8_fast": dict(rows=8, storage="yzx", masked_gather=True,
                                               round_asm=True)}

@@ -129,7 +129,9 @@ PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(
                 dict(rows=16), dict(rows=8, storage="yzx", masked_gather=True),
                 dict(block=128, run=10), dict(block=128, run=25, masked_gather=True, lean=True),
                 dict(block=512, run=5, lean=True),
-                dict(block=128, run=25, masked_gather=True, lean=True, traced_intrinsics=True)]
+                dict(block=128, run=25, masked_gather=True, lean=True, traced_intrinsics=True),
+                dict(block=64, run=25, group=10, masked_gather=True, lean=True,
+                     traced_intrinsics=True)]
 
 
 @pytest.mark.parametrize("form", PALLAS_FORMS)

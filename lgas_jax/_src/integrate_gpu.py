@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from lgas_jax._src.voxels import FREE, OCCUPIED, OUTSIDE, UNKNOWN
 
 BLOCK, RUN, WARPS = 128, 25, 1  # (y, z) positions, x run, warps a program: fewest SASS a voxel
+GROUP = 1  # x steps whose loads go out together (runs_kernel)
 
 
 def round_half_even(x):
@@ -62,18 +63,10 @@ def centre(p, axis, i, voxel):
     return p[12 + axis] + (i.astype(jnp.float32) + 0.5) * voxel - p[9 + axis]
 
 
-def labels_at(p, load_depth, x, y, z, lab, *, voxel, intr, hw, masked_gather=False,
-              round_asm=False, lean=False):
-    """The updated labels of voxels whose centres minus the camera are (x, y, z) (shapes that
-    broadcast to ``lab``'s), written with ``integrate_rt``'s float operations.
-
-    load_depth(pix, mask): the depth at flat pixel indices ``pix`` (mask None: all lanes).
-    masked_gather: read the depth only where it can change the label (in view, inside the
-    shelf); the other lanes' value never reaches the result. round_asm: ``round_even_asm``.
-    lean: the same values in fewer instructions: the pixel tests and the pixel index on the
-    rounded floats (exact below 2**24; no clip where the gather is masked, since a masked lane
-    reads nothing), and the label rule as max(lab, obs | lab >> 31) in int32 (OUTSIDE = -1 is
-    all ones, so it absorbs obs)."""
+def project(p, x, y, z, *, intr, hw, masked_gather=False, round_asm=False, lean=False):
+    """The camera depth ``z``, the in-image mask and the flat pixel index of voxels whose
+    centres minus the camera are (x, y, z), with ``integrate_rt``'s float operations (see
+    ``labels_at`` for the flags)."""
     fx, fy, cx, cy = intr
     height, width = hw
     pcx, pcy, z = (x * p[c] + y * p[3 + c] + z * p[6 + c] for c in range(3))
@@ -84,12 +77,14 @@ def labels_at(p, load_depth, x, y, z, lab, *, voxel, intr, hw, masked_gather=Fal
         in_img = (ur >= 0) & (ur < width) & (vr >= 0) & (vr < height) & (z > 1e-3)
         if not masked_gather:
             ur, vr = jnp.clip(ur, 0, width - 1), jnp.clip(vr, 0, height - 1)
-        pix = (vr * width + ur).astype(jnp.int32)
-    else:
-        ui, vi = ur.astype(jnp.int32), vr.astype(jnp.int32)
-        in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
-        pix = jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
-    d = load_depth(pix, in_img & (lab != OUTSIDE) if masked_gather else None)
+        return z, in_img, (vr * width + ur).astype(jnp.int32)
+    ui, vi = ur.astype(jnp.int32), vr.astype(jnp.int32)
+    in_img = (ui >= 0) & (ui < width) & (vi >= 0) & (vi < height) & (z > 1e-3)
+    return z, in_img, jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
+
+
+def observe(lab, d, z, in_img, *, voxel, lean=False):
+    """The updated labels from the gathered depth ``d`` (``integrate_rt``'s rule)."""
     d = jnp.where(d > 0, d, jnp.inf)
     half = voxel / 2
     occupied = in_img & (jnp.abs(z - d) <= half)
@@ -102,14 +97,37 @@ def labels_at(p, load_depth, x, y, z, lab, *, voxel, intr, hw, masked_gather=Fal
     return jnp.where(lab == OUTSIDE, lab, jnp.maximum(lab, obs))
 
 
+def labels_at(p, load_depth, x, y, z, lab, *, voxel, intr, hw, masked_gather=False,
+              round_asm=False, lean=False):
+    """The updated labels of voxels whose centres minus the camera are (x, y, z) (shapes that
+    broadcast to ``lab``'s): ``project``, the depth gather, ``observe``.
+
+    load_depth(pix, mask): the depth at flat pixel indices ``pix`` (mask None: all lanes).
+    masked_gather: read the depth only where it can change the label (in view, inside the
+    shelf); the other lanes' value never reaches the result. round_asm: ``round_even_asm``.
+    lean: the same values in fewer instructions: the pixel tests and the pixel index on the
+    rounded floats (exact below 2**24; no clip where the gather is masked, since a masked lane
+    reads nothing), and the label rule as max(lab, obs | lab >> 31) in int32 (OUTSIDE = -1 is
+    all ones, so it absorbs obs)."""
+    z, in_img, pix = project(p, x, y, z, intr=intr, hw=hw, masked_gather=masked_gather,
+                             round_asm=round_asm, lean=lean)
+    d = load_depth(pix, in_img & (lab != OUTSIDE) if masked_gather else None)
+    return observe(lab, d, z, in_img, voxel=voxel, lean=lean)
+
+
 def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run, voxel, hw,
-                intrinsics=None, **rule):
+                group=1, intrinsics=None, **rule):
     """One program: ``block`` consecutive (y, z) positions times a run of ``run`` voxels along
     x, for one scene (vmap adds the batch as a grid axis). Refs: params (32,) (``params_row``),
     depth (H*W,), labels and out (X*Y*Z,) int8. ``intrinsics`` (fx, fy, cx, cy) as constants
     instead of the params' (the study's forms). Label addresses are clamped, not masked: a
     mask makes Triton vectorize the label bytes in a layout of their own and convert it
-    through shared memory (131 instead of 64 instructions a voxel)."""
+    through shared memory (131 instead of 64 instructions a voxel).
+
+    ``group``: the run is written in groups of that many x steps, each group's label loads,
+    then its depth gathers, then its stores. Why: the compiler cannot move a load above a
+    store to another buffer it cannot prove apart, so one x step at a time waits for a label
+    load and then a gather, each step in turn; a group has its loads in flight together."""
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plgpu
 
@@ -121,22 +139,28 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     p = [params_ref[j] for j in range(n_params)]
     intr = intrinsics if intrinsics is not None else tuple(p[15:19])
     y, z = centre(p, 1, iy, voxel), centre(p, 2, iz, voxel)
+    masked, lean = rule.get("masked_gather", False), rule.get("lean", False)
 
     def load_depth(pix, mask):
         if mask is None:
             return depth_ref[pix]
         return plgpu.load(depth_ref.at[pix], mask=mask, other=0.0)
 
-    for k in range(run):  # unrolled: straight-line code, the run's x is a scalar
-        ix = jnp.minimum(xr * run + k, nx - 1)
-        addr = ix * (ny * nz) + q
-        out_ref[addr] = labels_at(p, load_depth, centre(p, 0, ix, voxel), y, z,
-                                  labels_ref[addr], voxel=voxel, intr=intr, hw=hw, **rule)
+    for k0 in range(0, run, group):  # unrolled: straight-line code, the run's x is a scalar
+        ixs = [jnp.minimum(xr * run + k, nx - 1) for k in range(k0, min(k0 + group, run))]
+        addrs = [ix * (ny * nz) + q for ix in ixs]
+        labs = [labels_ref[a] for a in addrs]
+        proj = [project(p, centre(p, 0, ix, voxel), y, z, intr=intr, hw=hw, **rule)
+                for ix in ixs]
+        ds = [load_depth(pix, (ok & (lab != OUTSIDE)) if masked else None)
+              for lab, (_, ok, pix) in zip(labs, proj)]
+        for a, lab, d, (zc, ok, _) in zip(addrs, labs, ds, proj):
+            out_ref[a] = observe(lab, d, zc, ok, voxel=voxel, lean=lean)
 
 
 def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
                         interpret: bool = False, block: int = BLOCK, run: int = RUN,
-                        num_warps: int = WARPS, masked_gather: bool = True,
+                        num_warps: int = WARPS, group: int = GROUP, masked_gather: bool = True,
                         round_asm: bool = True, lean: bool = True, static_intrinsics=False):
     """``voxels.integrate_rt(..., zero_is_free=True)`` as the run kernel: one scene (labels
     (X, Y, Z) int8, depth (H, W)); vmap it for batches. The labels go to a fresh buffer
@@ -151,7 +175,7 @@ def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
     params = params_row(rotation, position, state.origin,
                         jnp.zeros(4) if static_intrinsics else jnp.stack(intr))
     kernel = functools.partial(
-        runs_kernel, shape=(nx, ny, nz), block=block, run=run, voxel=state.voxel,
+        runs_kernel, shape=(nx, ny, nz), block=block, run=run, group=group, voxel=state.voxel,
         hw=depth.shape, intrinsics=tuple(map(float, intr)) if static_intrinsics else None,
         masked_gather=masked_gather, lean=lean, round_asm=round_asm and not interpret)
     out = pl.pallas_call(

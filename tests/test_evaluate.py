@@ -64,7 +64,7 @@ def test_rows_and_episodes(result):
     # the programs were compiled from the inputs' shapes while the inputs were made: the real
     # chunks hit those executables (no compile after the first episode)
     assert result.settings["late_compile_seconds"] == 0.0
-    assert result.settings["integrate_kernel"] == "xla"  # LGAS_INTEGRATE_KERNEL unset
+    assert result.settings["integrate_kernel"] == "xla"  # unset: "auto", the XLA form on a CPU
     assert all(result.compile_seconds[m] > 0 for m in ("ours", "Random"))
     st = result.settings
     assert st["startup_wall_seconds"] >= max(st["setup_wall_seconds"], st["compile_wall_seconds"])

@@ -235,7 +235,8 @@ def test_library_pallas_kernel_equals_integrate_under_vmap():
 
 def test_integrate_kernel_choice(monkeypatch):
     """LGAS_INTEGRATE_KERNEL=pallas: a CUDA lowering of integrate holds the Triton kernel and
-    no XLA gather, a CPU lowering none of it and the same labels; a bad name is a ValueError."""
+    no XLA gather, a CPU lowering none of it and the same labels; unset or "auto", a CPU host
+    traces the XLA form; a bad name is a ValueError."""
     from jax import export
 
     import lgas_jax as lg
@@ -258,6 +259,12 @@ def test_integrate_kernel_choice(monkeypatch):
     cpu = export.export(f, platforms=["cpu"])(states, depths, views).mlir_module()
     assert target not in cpu and "stablehlo.gather" in cpu
     np.testing.assert_array_equal(np.asarray(f(states, depths, views).labels), np.asarray(ref))
+    for kind in (None, "auto"):
+        if kind is None:
+            monkeypatch.delenv("LGAS_INTEGRATE_KERNEL")
+        else:
+            monkeypatch.setenv("LGAS_INTEGRATE_KERNEL", kind)
+        assert voxels.integrate_kernel() == "xla"  # jax.default_backend() is "cpu" here
     monkeypatch.setenv("LGAS_INTEGRATE_KERNEL", "triton")
     with pytest.raises(ValueError, match="LGAS_INTEGRATE_KERNEL"):
         voxels.integrate_kernel()

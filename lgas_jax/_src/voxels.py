@@ -132,9 +132,9 @@ def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *
     zero_is_free: static, what a depth of 0 means (see ``integrate``).
 
     On a CUDA GPU, with zero_is_free, the rule runs as one Pallas kernel
-    (``integrate_gpu.integrate_rt_pallas``, same labels; BENCHMARKS.md has its instruction
-    count) when ``integrate_kernel()`` says "pallas"; elsewhere, and otherwise, as the XLA form
-    below."""
+    (``integrate_gpu.integrate_rt_pallas``: same labels, 1.7x the XLA form on an H100,
+    BENCHMARKS.md) when ``integrate_kernel()`` says "pallas" (the default on a GPU host);
+    elsewhere, and otherwise, as the XLA form below."""
     if zero_is_free and integrate_kernel() == "pallas":
         from lgas_jax._src.integrate_gpu import integrate_rt_pallas
 
@@ -145,16 +145,20 @@ def integrate_rt(state: VoxelState, depth, rotation, position, fx, fy, cx, cy, *
                              zero_is_free=zero_is_free)
 
 
-KERNELS = ("xla", "pallas")
+KERNELS = ("auto", "xla", "pallas")
 
 
 def integrate_kernel() -> str:
-    """Which form ``integrate_rt`` traces on CUDA GPUs: the environment variable
-    LGAS_INTEGRATE_KERNEL ("xla" or "pallas"; default "xla"), read when a function is traced
-    (a jitted function keeps the form it was first traced with)."""
-    kind = os.environ.get("LGAS_INTEGRATE_KERNEL", "xla")
+    """Which form ``integrate_rt`` traces on CUDA GPUs, "xla" or "pallas": the environment
+    variable LGAS_INTEGRATE_KERNEL, read when a function is traced (a jitted function keeps
+    the form it was first traced with). "auto" (the default) is "pallas" where JAX's default
+    backend is a GPU and "xla" elsewhere, so that a CPU host never traces the kernel it
+    would not run."""
+    kind = os.environ.get("LGAS_INTEGRATE_KERNEL", "auto")
     if kind not in KERNELS:
         raise ValueError(f"LGAS_INTEGRATE_KERNEL must be one of {KERNELS}, got {kind!r}")
+    if kind == "auto":
+        return "pallas" if jax.default_backend() == "gpu" else "xla"
     return kind
 
 

@@ -146,20 +146,21 @@ def _rows_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, rows, sto
 @functools.partial(jax.jit, static_argnames=("cam", "interpret", "block", "order",
                                              "num_warps", "tile", "masked_gather", "storage",
                                              "round_asm", "rows", "run", "lean",
-                                             "traced_intrinsics", "group"))
+                                             "traced_intrinsics", "group",
+                                             "preload"))
 def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = False,
                     block: int = BLOCK, order: str = "xyz", num_warps: int = 4,
                     tile: tuple | None = None, masked_gather: bool = False,
                     storage: str = "xyz", round_asm: bool = False,
                     rows: int | None = None, run: int | None = None, lean: bool = False,
-                    traced_intrinsics: bool = False, group: int = 1):
+                    traced_intrinsics: bool = False, group: int = 1, preload: bool = False):
     """``jax.vmap(voxels.integrate)`` (zero_is_free=True) as one Pallas call, ``block``
     voxels (a power of 2) a program, visited in ``order`` (see ``_voxel_index``); or, with
     ``tile`` = (BYZ, BX) (powers of 2), one such tile a program (``_tiled_kernel``);
     ``masked_gather``, ``round_asm``: see ``_new_labels`` (``round_asm`` is ignored in
     interpret mode). ``rows`` (a power of 2): one ``_rows_kernel`` block a program
     instead; ``run``: ``block`` (y, z) positions times ``run`` voxels along x a program
-    (``integrate_gpu.runs_kernel``, the library's; ``lean`` and ``group`` there;
+    (``integrate_gpu.runs_kernel``, the library's; ``lean``, ``group``, ``preload`` there;
     ``traced_intrinsics``: the intrinsics read from the parameters, as the library does). ``storage="yzx"``: the
     labels are stored (B, Y, Z, X), x fastest (the
     camera's depth axis: a warp's lanes then gather the same few pixels and touch contiguous
@@ -187,7 +188,7 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
         if storage != "xyz":
             raise ValueError("run forms read (X, Y, Z) storage only")
         one = functools.partial(G.integrate_rt_pallas, interpret=interpret, block=block,
-                                run=run, num_warps=num_warps, group=group,
+                                run=run, num_warps=num_warps, group=group, preload=preload,
                                 masked_gather=masked_gather,
                                 round_asm=round_asm, lean=lean,
                                 static_intrinsics=not traced_intrinsics)

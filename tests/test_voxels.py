@@ -130,7 +130,7 @@ PALLAS_FORMS = [dict(order="xyz"), dict(order="yzx"), dict(tile=(128, 8)), dict(
                 dict(block=128, run=10), dict(block=128, run=25, masked_gather=True, lean=True),
                 dict(block=512, run=5, lean=True),
                 dict(block=128, run=25, masked_gather=True, lean=True, traced_intrinsics=True),
-                dict(block=64, run=25, group=10, masked_gather=True, lean=True,
+                dict(block=64, run=25, group=10, preload=True, masked_gather=True, lean=True,
                      traced_intrinsics=True)]
 
 

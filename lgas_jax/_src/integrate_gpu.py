@@ -116,7 +116,7 @@ def labels_at(p, load_depth, x, y, z, lab, *, voxel, intr, hw, masked_gather=Fal
 
 
 def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run, voxel, hw,
-                group=1, intrinsics=None, **rule):
+                group=1, preload=False, intrinsics=None, **rule):
     """One program: ``block`` consecutive (y, z) positions times a run of ``run`` voxels along
     x, for one scene (vmap adds the batch as a grid axis). Refs: params (32,) (``params_row``),
     depth (H*W,), labels and out (X*Y*Z,) int8. ``intrinsics`` (fx, fy, cx, cy) as constants
@@ -127,7 +127,9 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     ``group``: the run is written in groups of that many x steps, each group's label loads,
     then its depth gathers, then its stores. Why: the compiler cannot move a load above a
     store to another buffer it cannot prove apart, so one x step at a time waits for a label
-    load and then a gather, each step in turn; a group has its loads in flight together."""
+    load and then a gather, each step in turn; a group has its loads in flight together.
+    ``preload``: all the run's label loads first (one register each a lane), then the groups'
+    gathers and stores, so that only the gathers wait group by group."""
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plgpu
 
@@ -146,10 +148,12 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
             return depth_ref[pix]
         return plgpu.load(depth_ref.at[pix], mask=mask, other=0.0)
 
+    ix_all = [jnp.minimum(xr * run + k, nx - 1) for k in range(run)]
+    addr_all = [ix * (ny * nz) + q for ix in ix_all]
+    lab_all = [labels_ref[a] for a in addr_all] if preload else None
     for k0 in range(0, run, group):  # unrolled: straight-line code, the run's x is a scalar
-        ixs = [jnp.minimum(xr * run + k, nx - 1) for k in range(k0, min(k0 + group, run))]
-        addrs = [ix * (ny * nz) + q for ix in ixs]
-        labs = [labels_ref[a] for a in addrs]
+        ixs, addrs = ix_all[k0:k0 + group], addr_all[k0:k0 + group]
+        labs = lab_all[k0:k0 + group] if preload else [labels_ref[a] for a in addrs]
         proj = [project(p, centre(p, 0, ix, voxel), y, z, intr=intr, hw=hw, **rule)
                 for ix in ixs]
         ds = [load_depth(pix, (ok & (lab != OUTSIDE)) if masked else None)
@@ -160,7 +164,8 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
 
 def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
                         interpret: bool = False, block: int = BLOCK, run: int = RUN,
-                        num_warps: int = WARPS, group: int = GROUP, masked_gather: bool = True,
+                        num_warps: int = WARPS, group: int = GROUP, preload: bool = False,
+                        masked_gather: bool = True,
                         round_asm: bool = True, lean: bool = True, static_intrinsics=False):
     """``voxels.integrate_rt(..., zero_is_free=True)`` as the run kernel: one scene (labels
     (X, Y, Z) int8, depth (H, W)); vmap it for batches. The labels go to a fresh buffer
@@ -175,7 +180,8 @@ def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
     params = params_row(rotation, position, state.origin,
                         jnp.zeros(4) if static_intrinsics else jnp.stack(intr))
     kernel = functools.partial(
-        runs_kernel, shape=(nx, ny, nz), block=block, run=run, group=group, voxel=state.voxel,
+        runs_kernel, shape=(nx, ny, nz), block=block, run=run, group=group, preload=preload,
+        voxel=state.voxel,
         hw=depth.shape, intrinsics=tuple(map(float, intr)) if static_intrinsics else None,
         masked_gather=masked_gather, lean=lean, round_asm=round_asm and not interpret)
     out = pl.pallas_call(

@@ -148,11 +148,15 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
             return depth_ref[pix]
         return plgpu.load(depth_ref.at[pix], mask=mask, other=0.0)
 
-    ix_all = [jnp.minimum(xr * run + k, nx - 1) for k in range(run)]
-    addr_all = [ix * (ny * nz) + q for ix in ix_all]
-    lab_all = [labels_ref[a] for a in addr_all] if preload else None
+    def address(k):
+        ix = jnp.minimum(xr * run + k, nx - 1)
+        return ix, ix * (ny * nz) + q
+
+    # (the x steps' indices are made where they are used: made all up front, the group=1
+    # kernel keeps them live, 59 -> 70 registers, fewer warps an SM)
+    lab_all = [labels_ref[address(k)[1]] for k in range(run)] if preload else None
     for k0 in range(0, run, group):  # unrolled: straight-line code, the run's x is a scalar
-        ixs, addrs = ix_all[k0:k0 + group], addr_all[k0:k0 + group]
+        ixs, addrs = zip(*(address(k) for k in range(k0, min(k0 + group, run))))
         labs = lab_all[k0:k0 + group] if preload else [labels_ref[a] for a in addrs]
         proj = [project(p, centre(p, 0, ix, voxel), y, z, intr=intr, hw=hw, **rule)
                 for ix in ixs]

@@ -161,8 +161,8 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
     interpret mode). ``rows`` (a power of 2): one ``_rows_kernel`` block a program
     instead; ``run``: ``block`` (y, z) positions times ``run`` voxels along x a program
     (``integrate_gpu.runs_kernel``, the library's; ``lean``, ``group``, ``preload`` there;
-    ``traced_intrinsics``: the intrinsics read from the parameters, as the library does). ``storage="yzx"``: the
-    labels are stored (B, Y, Z, X), x fastest (the
+    ``traced_intrinsics``: the intrinsics read from the parameters, as the library does).
+    ``storage="yzx"``: the labels are stored (B, Y, Z, X), x fastest (the
     camera's depth axis: a warp's lanes then gather the same few pixels and touch contiguous
     label bytes), and so is the result; the study's bound on changing the grid's layout.
     The labels go to a new buffer: aliasing them to the input would make XLA copy the

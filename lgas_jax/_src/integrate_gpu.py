@@ -152,8 +152,8 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
         ix = jnp.minimum(xr * run + k, nx - 1)
         return ix, ix * (ny * nz) + q
 
-    # (the x steps' indices are made where they are used: made all up front, the group=1
-    # kernel keeps them live, 59 -> 70 registers, fewer warps an SM)
+    # each x step's indices are made where they are used: made all up front, they stay live
+    # in the group=1 kernel (70 instead of 59 registers: fewer warps an SM)
     lab_all = [labels_ref[address(k)[1]] for k in range(run)] if preload else None
     for k0 in range(0, run, group):  # unrolled: straight-line code, the run's x is a scalar
         ixs, addrs = zip(*(address(k) for k in range(k0, min(k0 + group, run))))
@@ -169,8 +169,8 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
 def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
                         interpret: bool = False, block: int = BLOCK, run: int = RUN,
                         num_warps: int = WARPS, group: int = GROUP, preload: bool = False,
-                        masked_gather: bool = True,
-                        round_asm: bool = True, lean: bool = True, static_intrinsics=False):
+                        masked_gather: bool = True, round_asm: bool = True, lean: bool = True,
+                        static_intrinsics=False):
     """``voxels.integrate_rt(..., zero_is_free=True)`` as the run kernel: one scene (labels
     (X, Y, Z) int8, depth (H, W)); vmap it for batches. The labels go to a fresh buffer
     (aliasing the input would make XLA copy an undonated one first). ``round_asm`` is ignored
@@ -185,8 +185,8 @@ def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
                         jnp.zeros(4) if static_intrinsics else jnp.stack(intr))
     kernel = functools.partial(
         runs_kernel, shape=(nx, ny, nz), block=block, run=run, group=group, preload=preload,
-        voxel=state.voxel,
-        hw=depth.shape, intrinsics=tuple(map(float, intr)) if static_intrinsics else None,
+        voxel=state.voxel, hw=depth.shape,
+        intrinsics=tuple(map(float, intr)) if static_intrinsics else None,
         masked_gather=masked_gather, lean=lean, round_asm=round_asm and not interpret)
     out = pl.pallas_call(
         kernel, grid=(pl.cdiv(ny * nz, block), pl.cdiv(nx, run)),

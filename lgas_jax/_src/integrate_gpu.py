@@ -83,6 +83,12 @@ def project(p, x, y, z, *, intr, hw, masked_gather=False, round_asm=False, lean=
     return z, in_img, jnp.clip(vi, 0, height - 1) * width + jnp.clip(ui, 0, width - 1)
 
 
+def gather_mask(in_img, lab, masked_gather):
+    """Where the depth is read (None: every lane): with ``masked_gather``, only where it can
+    change the label, in view and inside the shelf."""
+    return in_img & (lab != OUTSIDE) if masked_gather else None
+
+
 def observe(lab, d, z, in_img, *, voxel, lean=False):
     """The updated labels from the gathered depth ``d`` (``integrate_rt``'s rule)."""
     d = jnp.where(d > 0, d, jnp.inf)
@@ -111,12 +117,13 @@ def labels_at(p, load_depth, x, y, z, lab, *, voxel, intr, hw, masked_gather=Fal
     all ones, so it absorbs obs)."""
     z, in_img, pix = project(p, x, y, z, intr=intr, hw=hw, masked_gather=masked_gather,
                              round_asm=round_asm, lean=lean)
-    d = load_depth(pix, in_img & (lab != OUTSIDE) if masked_gather else None)
+    d = load_depth(pix, gather_mask(in_img, lab, masked_gather))
     return observe(lab, d, z, in_img, voxel=voxel, lean=lean)
 
 
 def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run, voxel, hw,
-                group=1, preload=False, intrinsics=None, **rule):
+                group=1, preload=False, intrinsics=None, masked_gather=False, round_asm=False,
+                lean=False):
     """One program: ``block`` consecutive (y, z) positions times a run of ``run`` voxels along
     x, for one scene (vmap adds the batch as a grid axis). Refs: params (32,) (``params_row``),
     depth (H*W,), labels and out (X*Y*Z,) int8. ``intrinsics`` (fx, fy, cx, cy) as constants
@@ -129,7 +136,8 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     store to another buffer it cannot prove apart, so one x step at a time waits for a label
     load and then a gather, each step in turn; a group has its loads in flight together.
     ``preload``: all the run's label loads first (one register each a lane), then the groups'
-    gathers and stores, so that only the gathers wait group by group."""
+    gathers and stores, so that only the gathers wait group by group. The other flags: see
+    ``labels_at``."""
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as plgpu
 
@@ -141,7 +149,6 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     p = [params_ref[j] for j in range(n_params)]
     intr = intrinsics if intrinsics is not None else tuple(p[15:19])
     y, z = centre(p, 1, iy, voxel), centre(p, 2, iz, voxel)
-    masked, lean = rule.get("masked_gather", False), rule.get("lean", False)
 
     def load_depth(pix, mask):
         if mask is None:
@@ -158,9 +165,10 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     for k0 in range(0, run, group):  # unrolled: straight-line code, the run's x is a scalar
         ixs, addrs = zip(*(address(k) for k in range(k0, min(k0 + group, run))))
         labs = lab_all[k0:k0 + group] if preload else [labels_ref[a] for a in addrs]
-        proj = [project(p, centre(p, 0, ix, voxel), y, z, intr=intr, hw=hw, **rule)
+        proj = [project(p, centre(p, 0, ix, voxel), y, z, intr=intr, hw=hw,
+                        masked_gather=masked_gather, round_asm=round_asm, lean=lean)
                 for ix in ixs]
-        ds = [load_depth(pix, (ok & (lab != OUTSIDE)) if masked else None)
+        ds = [load_depth(pix, gather_mask(ok, lab, masked_gather))
               for lab, (_, ok, pix) in zip(labs, proj)]
         for a, lab, d, (zc, ok, _) in zip(addrs, labs, ds, proj):
             out_ref[a] = observe(lab, d, zc, ok, voxel=voxel, lean=lean)

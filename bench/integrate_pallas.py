@@ -49,11 +49,7 @@ def _new_labels(params_ref, depth_ref, b, ix, iy, iz, lab, *, voxel, intr, hw,
     round_asm: one-instruction round (the caller passes False in interpret mode)."""
     p = [params_ref[b, j] for j in range(15)]  # scalar loads: Triton wants power-of-2 vectors
 
-    def load_depth(pix, mask):
-        if mask is None:
-            return depth_ref[b, pix]
-        return plgpu.load(depth_ref.at[b, pix], mask=mask, other=0.0)
-
+    load_depth = lambda pix, mask: G.gather(depth_ref, (b, pix), mask)  # noqa: E731
     x, y, z = (G.centre(p, a, i, voxel) for a, i in enumerate((ix, iy, iz)))
     return G.labels_at(p, load_depth, x, y, z, lab, voxel=voxel, intr=intr, hw=hw,
                        masked_gather=masked_gather, round_asm=round_asm)

@@ -103,6 +103,16 @@ def observe(lab, d, z, in_img, *, voxel, lean=False):
     return jnp.where(lab == OUTSIDE, lab, jnp.maximum(lab, obs))
 
 
+def gather(ref, pix, mask):
+    """``ref[pix]`` in a Pallas Triton kernel, read only where ``mask`` (None: all lanes); the
+    other lanes get 0, which ``observe`` never uses. ``pix`` an index or a tuple of them."""
+    from jax.experimental.pallas import triton as plgpu
+
+    if mask is None:
+        return ref[pix]
+    return plgpu.load(ref.at[pix], mask=mask, other=0.0)
+
+
 def labels_at(p, load_depth, x, y, z, lab, *, voxel, intr, hw, masked_gather=False,
               round_asm=False, lean=False):
     """The updated labels of voxels whose centres minus the camera are (x, y, z) (shapes that
@@ -139,7 +149,6 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     gathers and stores, so that only the gathers wait group by group. The other flags: see
     ``labels_at``."""
     from jax.experimental import pallas as pl
-    from jax.experimental.pallas import triton as plgpu
 
     blk, xr = pl.program_id(0), pl.program_id(1)
     nx, ny, nz = shape
@@ -150,11 +159,7 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     intr = intrinsics if intrinsics is not None else tuple(p[15:19])
     y, z = centre(p, 1, iy, voxel), centre(p, 2, iz, voxel)
 
-    def load_depth(pix, mask):
-        if mask is None:
-            return depth_ref[pix]
-        return plgpu.load(depth_ref.at[pix], mask=mask, other=0.0)
-
+    load_depth = functools.partial(gather, depth_ref)
     def address(k):
         ix = jnp.minimum(xr * run + k, nx - 1)
         return ix, ix * (ny * nz) + q

@@ -160,6 +160,7 @@ def runs_kernel(params_ref, depth_ref, labels_ref, out_ref, *, shape, block, run
     y, z = centre(p, 1, iy, voxel), centre(p, 2, iz, voxel)
 
     load_depth = functools.partial(gather, depth_ref)
+
     def address(k):
         ix = jnp.minimum(xr * run + k, nx - 1)
         return ix, ix * (ny * nz) + q

@@ -22,8 +22,8 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from common import block, parser, timeit, write  # noqa: E402
 
-from lgas_jax._src.blocking import blocking_scores, object_points  # noqa: E402
-from lgas_jax._src.camera import CameraConfig  # noqa: E402
+from lgas_jax._src.planning.blocking import blocking_scores, object_points  # noqa: E402
+from lgas_jax._src.geometry.camera import CameraConfig  # noqa: E402
 
 
 def timed(fn, repeats: int) -> dict:

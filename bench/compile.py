@@ -22,11 +22,11 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import parser, write  # noqa: E402
 
 from lgas_jax._src.language import make_prompt, roi_for  # noqa: E402
-from lgas_jax._src.pipeline import runner  # noqa: E402
-from lgas_jax._src.pipeline import evaluate as ev  # noqa: E402
-from lgas_jax._src.pipeline import methods as methods_lib  # noqa: E402
-from lgas_jax._src.pipeline.evaluate import Task, default_batch_size  # noqa: E402
-from lgas_jax._src.scene import SceneConfig, sample_scenes  # noqa: E402
+from lgas_jax._src.evaluation import runner  # noqa: E402
+from lgas_jax._src.evaluation import evaluate as ev  # noqa: E402
+from lgas_jax._src.planning import methods as methods_lib  # noqa: E402
+from lgas_jax._src.evaluation.evaluate import Task, default_batch_size  # noqa: E402
+from lgas_jax._src.scene.scene import SceneConfig, sample_scenes  # noqa: E402
 
 
 def main():

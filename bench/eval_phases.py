@@ -23,8 +23,9 @@ def main():
         out = argv[argv.index("--out") + 1]
         argv = argv[argv.index("--out") + 2:]
     argv = argv[1:] if argv[:1] == ["--"] else argv
-    from lgas_jax._src import cli
-    from lgas_jax._src.pipeline import report, runner
+    from lgas_jax._src.interface.cli import main as cli
+    from lgas_jax._src.evaluation import report
+    from lgas_jax._src.evaluation import runner
 
     t_import = time.perf_counter() - T0
     seen, lowering = {}, []

@@ -20,8 +20,8 @@ import jax
 sys.path.insert(0, os.path.dirname(__file__))
 from common import parser, timeit, write  # noqa: E402
 
-from lgas_jax._src.datagen import SampleConfig, generate, make_samples  # noqa: E402
-from lgas_jax._src.samples import to_numpy, write_shard  # noqa: E402
+from lgas_jax._src.data.datagen import SampleConfig, generate, make_samples  # noqa: E402
+from lgas_jax._src.data.samples import to_numpy, write_shard  # noqa: E402
 
 
 def main():

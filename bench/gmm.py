@@ -25,7 +25,7 @@ from sklearn.mixture import GaussianMixture
 sys.path.insert(0, os.path.dirname(__file__))
 from common import block, parser, timeit, write  # noqa: E402
 
-from lgas_jax._src import gmm  # noqa: E402
+from lgas_jax._src.planning import gmm  # noqa: E402
 
 
 def timed(fn, repeats: int) -> dict:

@@ -13,7 +13,7 @@
 #   bash bench/gpu_evaluate.sh
 set -uo pipefail
 source "$(dirname "$0")/gpu_lib.sh"
-EVAL=(python -m lgas_jax._src.cli evaluate --n-scenes 100 --batch-size 100 --no-progress)
+EVAL=(python -m lgas_jax._src.interface.cli.main evaluate --n-scenes 100 --batch-size 100 --no-progress)
 PHASES=(python bench/eval_phases.py --out)  # the same command, timed by phase
 step eval_cold 150 env LGAS_COMPILE_CACHE=/tmp/lgas_eval_cache "${PHASES[@]}" \
   "$WORK/bench/eval_phases_cold.json" -- "${EVAL[@]:4}" --out "$WORK/eval_cold"

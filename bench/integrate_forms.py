@@ -35,7 +35,7 @@ from common import (block, copy_bandwidth, parser, pipelined, sync_latency,  # n
 from integrate_pallas import from_storage, to_storage  # noqa: E402
 
 import lgas_jax as lg  # noqa: E402
-from lgas_jax._src import voxels as V  # noqa: E402
+from lgas_jax._src.sensing import voxels as V  # noqa: E402
 
 
 def _project(origin, voxel, shape, depth, rotation, position, fx, fy, cx, cy, order,

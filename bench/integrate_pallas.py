@@ -18,9 +18,9 @@ import jax.numpy as jnp
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as plgpu
 
-from lgas_jax._src import integrate_gpu as G
-from lgas_jax._src import voxels as V
-from lgas_jax._src.camera import look_at_rotation
+import integrate_variants as G  # noqa: E402 (bench/ on sys.path)
+from lgas_jax._src.sensing import voxels as V
+from lgas_jax._src.geometry.camera import look_at_rotation
 
 BLOCK = 1024
 
@@ -180,7 +180,7 @@ def integrate_batch(states: V.VoxelState, depths, views, cam, interpret: bool = 
     hw = depths.shape[1:]
     rule = dict(shape=tuple(shape), voxel=states.voxel, intr=cam.intrinsics, hw=hw,
                 masked_gather=masked_gather, round_asm=round_asm and not interpret)
-    if run is not None:  # the library's kernel (lgas_jax/_src/integrate_gpu.py), vmapped
+    if run is not None:  # the library's kernel (lgas_jax/_src/sensing/integrate_gpu.py), vmapped
         if storage != "xyz":
             raise ValueError("run forms read (X, Y, Z) storage only")
         one = functools.partial(G.integrate_rt_pallas, interpret=interpret, block=block,

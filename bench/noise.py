@@ -26,12 +26,13 @@ import jax
 import numpy as np
 
 import lgas_jax as lg  # noqa: F401  (the public package first: it sets up the modules)
-from lgas_jax._src import fileio
-from lgas_jax._src.pipeline import SensingConfig, run_episode
-from lgas_jax._src.pipeline.evaluate import make_tasks
-from lgas_jax._src.robot.noise import SENSOR_PRESETS
+from lgas_jax._src.runtime import fileio
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.evaluation.runner import run_episode
+from lgas_jax._src.evaluation.evaluate import make_tasks
+from lgas_jax._src.sensing.noise import SENSOR_PRESETS
 from lgas_jax._src.robot.recording import record_episode, replay, replay_mismatches
-from lgas_jax._src.scene import SceneConfig, sample_scenes
+from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
 
 LEVELS = ("none",) + tuple(SENSOR_PRESETS)
 
@@ -70,7 +71,7 @@ def markdown(rows, command: str, c_max: float) -> str:
            f"Method ours, {rows[0]['n']} seeded scenes (evaluate's scenes and prompts), c_max "
            f"{c_max}, otherwise paper settings (8 viewpoints, staging 3, 320x180 camera, 2 cm "
            "voxels); "
-           "sensor model lgas_jax/_src/robot/noise.py. Means ± population std.", "",
+           "sensor model lgas_jax/_src/sensing/noise.py. Means ± population std.", "",
            "| Sensor | SR (%) | verified SR (%) | final coverage (belief) | true coverage | "
            "coverage after v0 | # Obj-moved | # Viewpoints | finite | replay mismatches |",
            "|---|---:|---:|---:|---:|---:|---:|---:|:---:|---:|"]

@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from lgas_jax._src.language import backends, ground, make_prompt, parse_prompt, parse_prompts
-from lgas_jax._src.scene import sample_scenes
+from lgas_jax._src.scene.scene import sample_scenes
 
 TARGET_PER_S = 200.0
 

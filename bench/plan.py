@@ -27,11 +27,12 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import block, parser, timeit, write  # noqa: E402
 
 import lgas_jax as lg  # noqa: E402
-from lgas_jax._src.checkpoint import load_scorenet  # noqa: E402
-from lgas_jax._src.predict import predict_coverage, viewpoint_scorer  # noqa: E402
-from lgas_jax._src.pipeline import Scorer, SensingConfig  # noqa: E402
-from lgas_jax._src.pipeline.episode import plan_viewpoint  # noqa: E402
-from lgas_jax._src.pipeline.methods import untrained_scorenet  # noqa: E402
+from lgas_jax._src.models.checkpoint import load_scorenet  # noqa: E402
+from lgas_jax._src.models.predict import predict_coverage, viewpoint_scorer  # noqa: E402
+from lgas_jax._src.planning.scorers import Scorer  # noqa: E402
+from lgas_jax._src.planning.config import SensingConfig  # noqa: E402
+from lgas_jax._src.planning.episode import plan_viewpoint  # noqa: E402
+from lgas_jax._src.planning.methods import untrained_scorenet  # noqa: E402
 
 
 def belief_after_overview(scene, cfg):

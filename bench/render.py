@@ -20,7 +20,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import block, parser, timeit, write  # noqa: E402
 
 import lgas_jax as lg  # noqa: E402
-from lgas_jax._src.render import render_jit  # noqa: E402
+from lgas_jax._src.sensing.render import render_jit  # noqa: E402
 
 
 def mj_setup(scene, view, cam):

@@ -33,7 +33,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from common import block, parser, timeit, write  # noqa: E402
 
-from lgas_jax._src import distributed  # noqa: E402
+from lgas_jax._src.runtime import distributed  # noqa: E402
 
 # --small: a coarse grid, small images and a small net, for CPU functional checks
 SMALL_GRID = dict(voxel=0.04)
@@ -43,9 +43,9 @@ SMALL_NET = dict(channels=(8, 16), latent_channels=8, latent=64, pose_hidden=(32
 
 
 def bench_generate(n_dev: int, args) -> dict:
-    from lgas_jax._src.camera import CameraConfig
-    from lgas_jax._src.datagen import SampleConfig, make_samples
-    from lgas_jax._src.voxels import GridConfig
+    from lgas_jax._src.geometry.camera import CameraConfig
+    from lgas_jax._src.data.datagen import SampleConfig, make_samples
+    from lgas_jax._src.sensing.voxels import GridConfig
 
     cfg = SampleConfig()
     if args.small:
@@ -66,8 +66,8 @@ def bench_generate(n_dev: int, args) -> dict:
 
 
 def bench_train(n_dev: int, args) -> dict:
-    from lgas_jax._src.nets import NetConfig, init_variables, make_net
-    from lgas_jax._src.training import make_step_fns, sharded_gather
+    from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
+    from lgas_jax._src.models.training import make_step_fns, sharded_gather
 
     net_cfg = NetConfig(**(SMALL_NET if args.small else {}))
     net = make_net("roi", net_cfg)
@@ -107,7 +107,7 @@ def bench_train(n_dev: int, args) -> dict:
 
 def _eval_inputs(n: int, cfg, key):
     from lgas_jax._src.language import make_prompt, roi_for
-    from lgas_jax._src.scene import sample_scenes
+    from lgas_jax._src.scene.scene import sample_scenes
 
     k_scene, k_prompt, k_ep = jax.random.split(key, 3)
     scenes = sample_scenes(k_scene, n=n)
@@ -122,9 +122,9 @@ def _eval_inputs(n: int, cfg, key):
 
 
 def bench_evaluate(n_dev: int, args, pool) -> dict:
-    from lgas_jax._src.pipeline import methods as methods_lib
-    from lgas_jax._src.pipeline.episode import sensing_episode
-    from lgas_jax._src.pipeline.runner import episode_args
+    from lgas_jax._src.planning import methods as methods_lib
+    from lgas_jax._src.planning.episode import sensing_episode
+    from lgas_jax._src.evaluation.runner import episode_args
 
     cfg, (keys, scenes, boxes, masks) = pool
     method = methods_lib.get_method(args.eval_method)
@@ -158,13 +158,13 @@ def _eval_pool(args, n_max: int):
     try:
         import argparse
 
-        from lgas_jax._src.pipeline import episode  # noqa: F401
-        from lgas_jax._src.pipeline.evaluate_cli import add_evaluate_args, config_from_args
+        from lgas_jax._src.planning import episode  # noqa: F401
+        from lgas_jax._src.interface.cli.evaluate import add_args, config_from_args
     except ImportError as e:
         print(f"evaluation skipped: the pipeline is not importable ({e})", file=sys.stderr)
         return None
     ep = argparse.ArgumentParser()
-    add_evaluate_args(ep)  # the SensingConfig `lgas evaluate --preset P` would use
+    add_args(ep)  # the SensingConfig `lgas evaluate --preset P` would use
     cfg = config_from_args(ep.parse_args(["--preset", args.preset]))
     return cfg, _eval_inputs(n_max, cfg, jax.random.PRNGKey(args.seed))
 

@@ -25,9 +25,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from flax import serialization  # noqa: E402
 
-from lgas_jax._src.fileio import atomic_write_json  # noqa: E402
-from lgas_jax._src.nets import NetConfig, conv_impl, init_variables, make_net, num_params  # noqa
-from lgas_jax._src.training import gather, make_step_fns  # noqa: E402
+from lgas_jax._src.runtime.fileio import atomic_write_json  # noqa: E402
+from lgas_jax._src.models.nets import NetConfig, conv_impl, init_variables, make_net, num_params  # noqa
+from lgas_jax._src.models.training import gather, make_step_fns  # noqa: E402
 
 
 def bench_batch(kind: str, cfg: NetConfig, batch: int, steps: int, repeats: int, seed: int):

@@ -6,42 +6,45 @@ language functions, and MuJoCo only by the physics names (``to_mjx``, ``settle_*
 without them.
 """
 
-from lgas_jax._src.camera import CameraConfig, camera_pose, camera_rays, look_at_rotation, project
-from lgas_jax._src.catalog import CATALOG, COLOR_NAMES, Item
-from lgas_jax._src.mjcf import scene_to_mjcf
-from lgas_jax._src.render import Render, render
-from lgas_jax._src.scene import (Scene, SceneConfig, default_scene, make_scene, sample_scene,
+from lgas_jax._src.geometry.camera import CameraConfig, camera_pose, camera_rays, look_at_rotation, project
+from lgas_jax._src.scene.catalog import CATALOG, COLOR_NAMES, Item
+from lgas_jax._src.scene.mjcf import scene_to_mjcf
+from lgas_jax._src.sensing.render import Render, render
+from lgas_jax._src.scene.scene import (Scene, SceneConfig, default_scene, make_scene, sample_scene,
                                  sample_scenes)
-from lgas_jax._src.views import (ViewConfig, feasible, initial_viewpoint, sample_feasible_views,
+from lgas_jax._src.sensing.views import (ViewConfig, feasible, initial_viewpoint, sample_feasible_views,
                                  search_bounds)
-from lgas_jax._src.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
+from lgas_jax._src.sensing.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
                                   interior_mask, observe, voxel_centers)
 
-from lgas_jax._src.blocking import (blocking_order, blocking_order_padded, blocking_scores,
+from lgas_jax._src.planning.blocking import (blocking_order, blocking_order_padded, blocking_scores,
                                     object_points)
-from lgas_jax._src.datagen import SampleConfig, make_samples
-from lgas_jax._src.gmm import REGISTRY as OPTIMIZERS
-from lgas_jax._src.gmm import GMMState, MPCConfig, cem_mpc, get_optimizer, gmm_mpc, random_search
+from lgas_jax._src.data.datagen import SampleConfig, make_samples
+from lgas_jax._src.planning.gmm import REGISTRY as OPTIMIZERS
+from lgas_jax._src.planning.gmm import GMMState, MPCConfig, cem_mpc, get_optimizer, gmm_mpc, random_search
 from lgas_jax._src.language import (DIRECTIONS, Command, PromptError, Roi, describe, ground,
                                     make_prompt, parse_prompt, roi_box, roi_for, roi_from_prompt,
                                     roi_mask)
-from lgas_jax._src.samples import DatasetError, Samples, generate_dataset, load_split
+from lgas_jax._src.data.samples import DatasetError, Samples, generate_dataset, load_split
 
-from lgas_jax._src.checkpoint import load_checkpoint, load_scorenet
-from lgas_jax._src.distributed import make_mesh
-from lgas_jax._src.nets import NetConfig, ROIScoreNet, ScoreNet
-from lgas_jax._src.pipeline import METHODS, EpisodeResult, SensingConfig, run_episode
-from lgas_jax._src.plots import coverage_figure, episode_figures, images_figure
-from lgas_jax._src.plots_scene import scene_figure
-from lgas_jax._src.predict import predict_coverage, viewpoint_scorer
+from lgas_jax._src.models.checkpoint import load_checkpoint, load_scorenet
+from lgas_jax._src.runtime.distributed import make_mesh
+from lgas_jax._src.models.nets import NetConfig, ROIScoreNet, ScoreNet
+from lgas_jax._src.planning.methods import METHODS
+from lgas_jax._src.evaluation.result import EpisodeResult
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.evaluation.runner import run_episode
+from lgas_jax._src.interface.plots.episode import coverage_figure, episode_figures, images_figure
+from lgas_jax._src.interface.plots.scene import scene_figure
+from lgas_jax._src.models.predict import predict_coverage, viewpoint_scorer
 from lgas_jax._src.robot.detections import Detection
 from lgas_jax._src.robot.frames import FrameError, Intrinsics, SessionError
-from lgas_jax._src.robot.noise import SENSOR_PRESETS, SensorNoise, apply_sensor_noise
+from lgas_jax._src.sensing.noise import SENSOR_PRESETS, SensorNoise, apply_sensor_noise
 from lgas_jax._src.robot.recording import (Recording, RecordingError, Replay, load_recording,
                                            record_episode, replay, replay_mismatches,
                                            save_recording)
 from lgas_jax._src.robot.session import SensingSession
-from lgas_jax._src.training import TrainConfig, fit
+from lgas_jax._src.models.training import TrainConfig, fit
 
 __version__ = "0.1.0"
 
@@ -50,14 +53,14 @@ _PHYSICS = ("SettleReport", "settle_mjx", "settle_mujoco", "to_mjx", "world_pose
 
 
 def __getattr__(name):
-    # evaluate is loaded on first use, so ``python -m lgas_jax._src.pipeline.evaluate`` (which
+    # evaluate is loaded on first use, so ``python -m lgas_jax._src.evaluation.evaluate`` (which
     # imports this package first) runs its module cleanly as a script
     if name in ("evaluate", "EvalResult"):
-        from lgas_jax._src.pipeline import evaluate as _evaluate
+        from lgas_jax._src.evaluation import evaluate as _evaluate
 
         return getattr(_evaluate, name)
     if name in _PHYSICS:  # MuJoCo is needed for the simulator only, not on a robot
-        from lgas_jax._src import physics as _physics
+        from lgas_jax._src.scene import physics as _physics
 
         return getattr(_physics, name)
     raise AttributeError(f"module 'lgas_jax' has no attribute {name!r}")

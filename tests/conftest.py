@@ -20,6 +20,6 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def scenes():
     """Twenty random scenes with the paper's ranges (one compile, shared)."""
-    from lgas_jax._src.scene import sample_scenes
+    from lgas_jax._src.scene.scene import sample_scenes
 
     return sample_scenes(jax.random.PRNGKey(20261213), n=20)

@@ -3,8 +3,8 @@
 import mujoco
 import numpy as np
 
-from lgas_jax._src.camera import camera_rays, look_at_rotation
-from lgas_jax._src.mjcf import scene_to_mjcf
+from lgas_jax._src.geometry.camera import camera_rays, look_at_rotation
+from lgas_jax._src.scene.mjcf import scene_to_mjcf
 
 
 def mj_render(scene, view, cam, max_depth=None):

@@ -20,10 +20,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lgas_jax._src import distributed  # noqa: E402
-from lgas_jax._src.camera import CameraConfig  # noqa: E402
-from lgas_jax._src.datagen import SampleConfig, generate  # noqa: E402
-from lgas_jax._src.voxels import GridConfig  # noqa: E402
+from lgas_jax._src.runtime import distributed  # noqa: E402
+from lgas_jax._src.geometry.camera import CameraConfig  # noqa: E402
+from lgas_jax._src.data.datagen import SampleConfig, generate  # noqa: E402
+from lgas_jax._src.sensing.voxels import GridConfig  # noqa: E402
 
 # small images, coarse voxels, one situation of two views per scene: a cheap compile
 SAMPLE_CFG = SampleConfig(cam=CameraConfig(width=32, height=18), grid=GridConfig(voxel=0.05),
@@ -39,7 +39,7 @@ def generate_job(out_dir, devices=None) -> dict:
 
 
 def train_data():
-    from lgas_jax._src import samples as S
+    from lgas_jax._src.data import samples as S
     from synthetic_data import make_synthetic
 
     data = make_synthetic(jax.random.PRNGKey(5), 120)
@@ -49,8 +49,8 @@ def train_data():
 
 def train_job(out_dir, devices=None) -> dict:
     """One epoch of the tiny net (batch 32: two or three steps); returns the best meta."""
-    from lgas_jax._src.nets import NetConfig
-    from lgas_jax._src.training import TrainConfig, fit
+    from lgas_jax._src.models.nets import NetConfig
+    from lgas_jax._src.models.training import TrainConfig, fit
     from synthetic_data import TINY_NET
 
     train, val, test = train_data()
@@ -62,8 +62,8 @@ def train_job(out_dir, devices=None) -> dict:
 def _overview_rays(scene, cam):
     """Per-scene function for the map_sharded check (cheap to compile, with a batched dot):
     the overview camera's ray directions (H, W, 3)."""
-    from lgas_jax._src.camera import camera_rays
-    from lgas_jax._src.views import initial_viewpoint
+    from lgas_jax._src.geometry.camera import camera_rays
+    from lgas_jax._src.sensing.views import initial_viewpoint
 
     return camera_rays(initial_viewpoint(scene), cam)[1]
 
@@ -71,7 +71,7 @@ def _overview_rays(scene, cam):
 def check_map_sharded(devices: int) -> None:
     """map_sharded equals vmap: bitwise per device chunk (the 1-device program on the same
     instances), to float rounding against one vmap over the whole batch."""
-    from lgas_jax._src.scene import sample_scenes
+    from lgas_jax._src.scene.scene import sample_scenes
 
     mesh = distributed.make_mesh(devices)
     n, per = 2 * devices - 1, 2  # not a multiple of the devices: padded to 2 per device
@@ -100,8 +100,8 @@ def check_refusals(devices: int) -> None:
         except ValueError:
             continue
         raise AssertionError(f"make_mesh({bad!r}) did not raise")
-    from lgas_jax._src.nets import NetConfig
-    from lgas_jax._src.training import TrainConfig, fit
+    from lgas_jax._src.models.nets import NetConfig
+    from lgas_jax._src.models.training import TrainConfig, fit
     from synthetic_data import TINY_NET
 
     train, val, _ = train_data()

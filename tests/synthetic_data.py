@@ -14,7 +14,7 @@ import math
 import jax
 import numpy as np
 
-from lgas_jax._src.samples import Samples
+from lgas_jax._src.data.samples import Samples
 
 SMALL_GRID = (12, 14, 6)
 SMALL_VOXEL = 0.05

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from lgas_jax._src.blocking import (blocking_order, blocking_order_padded, blocking_scores,
+from lgas_jax._src.planning.blocking import (blocking_order, blocking_order_padded, blocking_scores,
                                     object_points)
-from lgas_jax._src.camera import CameraConfig
+from lgas_jax._src.geometry.camera import CameraConfig
 
 LO = np.array([1.0, -0.5, -0.5])
 HI = np.array([2.0, 0.5, 0.5])

@@ -10,7 +10,7 @@ import matplotlib.image as mpimg
 import numpy as np
 import pytest
 
-from lgas_jax._src.cli import main
+from lgas_jax._src.interface.cli.main import main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -19,8 +19,8 @@ def _lgas(*args, cwd=None, timeout=600, **env_vars):
     env = dict(os.environ, JAX_PLATFORMS="cpu", **env_vars)
     if "LGAS_COMPILE_CACHE" in env_vars:  # an inherited JAX setting would override the test's
         env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    return subprocess.run([sys.executable, "-m", "lgas_jax._src.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=timeout, env=env)
+    return subprocess.run([sys.executable, "-m", "lgas_jax._src.interface.cli.main", *args],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout, env=env)
 
 
 def _one_line(stderr: str) -> str:
@@ -109,15 +109,14 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, capsys):
                  ["train", "--data", str(tmp_path), "--lr", "-1"],
                  ["train", "--data", str(tmp_path), "--net", "[1]"],
                  ["evaluate", "--n-scenes", "0"], ["evaluate", "--methods", "nope"],
-                 ["evaluate", "--timing", "sometimes"],
-                 ["bench", "--only", "nope"], ["bench", "--from", str(tmp_path)]):
+                 ["evaluate", "--timing", "sometimes"]):
         assert main(args) == 2, args
         err = capsys.readouterr().err
         assert _one_line(err).startswith("lgas"), (args, err)
 
 
 def test_every_command_explains_itself(capsys):
-    for cmd in ("demo", "render", "generate", "train", "evaluate", "bench"):
+    for cmd in ("demo", "render", "generate", "train", "evaluate"):
         with pytest.raises(SystemExit) as e:
             main([cmd, "--help"])
         assert e.value.code == 0
@@ -148,7 +147,7 @@ def test_compile_cache_is_kept_between_runs_and_can_be_turned_off(tmp_path):
 
 
 def test_compile_cache_dir_resolution(monkeypatch, tmp_path):
-    from lgas_jax._src.cli import compile_cache_dir
+    from lgas_jax._src.interface.cli.main import compile_cache_dir
 
     monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
     monkeypatch.delenv("LGAS_COMPILE_CACHE", raising=False)
@@ -160,70 +159,6 @@ def test_compile_cache_dir_resolution(monkeypatch, tmp_path):
     assert compile_cache_dir() == str(tmp_path / "mine")
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", "/somewhere")
     assert compile_cache_dir() == "/somewhere"  # JAX's own setting wins
-
-
-def test_bench_table_of_committed_results(capsys):
-    assert main(["bench", "--from", os.path.join(ROOT, "bench", "results")]) == 0
-    text = capsys.readouterr().out
-    assert "| render_cpu | render" in text and "mj_multiRay" in text
-    assert "| gmm_cpu | GMM refit" in text and "sklearn" in text
-    # a result named with a size after the platform is still read as its benchmark
-    assert "| observe_gpu_1024 | integrate, 1024 scenes vmapped" in text
-    assert "previous XLA form" in text and "bytes-moved floor" in text
-    # the layout study's forms, each checked label for label against the shipped one
-    assert "| integrate_forms_cpu | integrate 8 scenes, x_fastest form" in text
-    assert "LABELS DIFFER" not in text
-
-
-def test_bench_speedup_plot(tmp_path, capsys):
-    """--plot draws one bar per measurement that has a reference, its length the ratio the
-    table prints; a folder without any reference is a usage error."""
-    from lgas_jax._src.bench_table import json_files, rows, speedup_figure
-    from lgas_jax._src.cli_bench import SCRIPTS
-
-    files = json_files(os.path.join(ROOT, "bench", "results"), SCRIPTS)
-    ratios = [r["ratio_value"] for _, r, _ in rows(files) if r["ratio_value"]]
-    fig = speedup_figure(files)
-    widths = [b.get_width() for b in fig.axes[0].patches]
-    assert len(widths) == len(ratios) > 20 and np.allclose(widths, ratios)
-    png = tmp_path / "speedup.png"
-    assert main(["bench", "--from", os.path.join(ROOT, "bench", "results"), "--plot",
-                 str(png)]) == 0
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    (tmp_path / "r").mkdir()
-    (tmp_path / "r" / "x_cpu.json").write_text(json.dumps({"a_per_s": 3.0}))
-    assert main(["bench", "--from", str(tmp_path / "r"), "--plot", str(png)]) == 2
-    assert "no measurement with a reference" in capsys.readouterr().err
-
-
-def test_bench_runs_a_script(tmp_path):
-    out = tmp_path / "bench"
-    p = _lgas("bench", "--only", "blocking", "--out", str(out), "--no-progress", cwd=ROOT)
-    assert p.returncode == 0, p.stdout + p.stderr
-    assert (out / "blocking.json").exists() and (out / "blocking.log").exists()
-    table = (out / "table.md").read_text()
-    assert "blocking scores" in table and "NumPy" in table
-
-
-def test_integration_layout_study_runs_and_agrees(tmp_path):
-    """bench/integrate_forms.py end to end on a tiny batch: every layout of the integration
-    rule gives the shipped form's labels, timed (the GPU-only Pallas forms aside)."""
-    out = tmp_path / "forms.json"
-    p = subprocess.run([sys.executable, "bench/integrate_forms.py", "--batch", "2", "--repeats",
-                        "1", "--out", str(out)], cwd=ROOT, capture_output=True, text=True,
-                       timeout=300)
-    assert p.returncode == 0, p.stdout + p.stderr
-    forms = json.loads(out.read_text())["forms"]
-    layouts = {"shipped", "x_fastest", "x_fastest_unfenced", "yzx_storage", "redirected"}
-    assert set(forms) == layouts | {"diag_one_division", "diag_no_gather", "diag_memory_only"}
-    for name in layouts:
-        assert forms[name]["equal_to_shipped"] is True and forms[name]["median_s"] > 0, name
-    # the diagnostics are not the rule: one division moves at most a few .5 ties, the
-    # memory-only and no-gather passes are other rules altogether
-    n = 2 * 50 * 70 * 20
-    assert forms["diag_one_division"]["differing_voxels"] < 0.001 * n
-    assert forms["diag_memory_only"]["differing_voxels"] > 0.01 * n
-    assert forms["diag_no_gather"]["differing_voxels"] > 0.01 * n
 
 
 def test_generate_then_train(tmp_path, capsys):
@@ -241,7 +176,7 @@ def test_generate_then_train(tmp_path, capsys):
     sys.path.insert(0, os.path.dirname(__file__))
     from synthetic_data import SMALL_VOXEL, make_synthetic
 
-    from lgas_jax._src import samples as S
+    from lgas_jax._src.data import samples as S
 
     syn = tmp_path / "syn"
     S.generate_dataset(syn, lambda key, i: make_synthetic(key, 24, samples_per_scene=3,

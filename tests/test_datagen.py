@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lgas_jax._src.datagen import SampleConfig, make_samples
+from lgas_jax._src.data.datagen import SampleConfig, make_samples
 from lgas_jax._src.language.roi import roi_mask
-from lgas_jax._src.scene import sample_scenes
-from lgas_jax._src.voxels import VoxelState, coverage, interior_mask, observe
+from lgas_jax._src.scene.scene import sample_scenes
+from lgas_jax._src.sensing.voxels import VoxelState, coverage, interior_mask, observe
 
 CFG = SampleConfig(situations=2, views_per_situation=3, max_history=2)
 
@@ -70,7 +70,7 @@ def test_lgas_generate_resumes_to_the_same_checksums(tmp_path):
     import json
     import os
 
-    from lgas_jax._src.datagen import generate
+    from lgas_jax._src.data.datagen import generate
 
     cfg = SampleConfig(situations=1, views_per_situation=3, max_history=1)
     a, b = tmp_path / "a", tmp_path / "b"

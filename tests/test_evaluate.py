@@ -13,18 +13,18 @@ import numpy as np
 import pytest
 
 import lgas_jax as lg
-from lgas_jax._src.catalog import BOX
-from lgas_jax._src.pipeline import report
-from lgas_jax._src.pipeline.evaluate import default_batch_size, evaluate, region_density
-from lgas_jax._src.pipeline.evaluate_cli import add_evaluate_args, cmd_evaluate, config_from_args
-from lgas_jax._src.pipeline.methods import PAPER_TABLE
+from lgas_jax._src.scene.catalog import BOX
+from lgas_jax._src.evaluation import report
+from lgas_jax._src.evaluation.evaluate import default_batch_size, evaluate, region_density
+from lgas_jax._src.interface.cli.evaluate import add_args, cmd_evaluate, config_from_args
+from lgas_jax._src.planning.methods import PAPER_TABLE
 
 from test_pipeline import CFG, TINY  # noqa: E402  (tests/ is on sys.path under pytest)
 
 
 @pytest.fixture(scope="module")
 def nets():
-    from lgas_jax._src.nets import init_variables, make_net
+    from lgas_jax._src.models.nets import init_variables, make_net
 
     net = make_net("roi", TINY)
     return {"roi": (net, init_variables(net, jax.random.PRNGKey(0)))}
@@ -97,7 +97,7 @@ def test_default_batch_and_threaded_compile_agree(result, nets):
 def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
     # on an accelerator the prompts and ROIs are made on the CPU device (committed arrays
     # there); the episodes must not change and the stacked ROIs must reach the episode program
-    from lgas_jax._src.pipeline import evaluate as ev
+    from lgas_jax._src.evaluation import evaluate as ev
 
     monkeypatch.setattr(ev, "_host_device", lambda: jax.devices("cpu")[0])
     again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
@@ -124,7 +124,7 @@ def test_xla_options_compile_their_own_program(result, nets):
 
 
 def test_xla_option_arguments():
-    from lgas_jax._src.pipeline.evaluate_cli import xla_options_from_args
+    from lgas_jax._src.interface.cli.evaluate import xla_options_from_args
 
     assert xla_options_from_args(["xla_gpu_autotune_level=0", "--xla_a = b"]) == {
         "xla_gpu_autotune_level": "0", "xla_a": "b"}
@@ -179,7 +179,7 @@ def test_bad_arguments(nets):
 
 def _args(argv):
     p = argparse.ArgumentParser()
-    add_evaluate_args(p)
+    add_args(p)
     return p.parse_args(argv)
 
 
@@ -208,7 +208,7 @@ def test_precompile_lowers_longest_compile_first(monkeypatch):
     the jobs' own order."""
     import collections
 
-    from lgas_jax._src.pipeline import runner
+    from lgas_jax._src.evaluation import runner
 
     fake = collections.namedtuple("fake", "kind")
     lowered = []

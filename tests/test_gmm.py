@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from jax.experimental import io_callback
 
-from lgas_jax._src import gmm
-from lgas_jax._src.gmm import REGISTRY, MPCConfig, gmm_mpc
+from lgas_jax._src.planning import gmm
+from lgas_jax._src.planning.gmm import REGISTRY, MPCConfig, gmm_mpc
 
 D = 6
 LO, HI = jnp.zeros(D), jnp.ones(D)

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from lgas_jax._src import catalog
+from lgas_jax._src.scene import catalog
 from lgas_jax._src.language import (
     DIRECTIONS, TEMPLATES, Command, PromptError, Roi, backends, describe, ground, lexicon,
     make_prompt, parse_prompt, parse_prompts, roi_box, roi_from_prompt, roi_mask, roi_nonempty)
-from lgas_jax._src.scene import make_scene, sample_scenes
-from lgas_jax._src.voxels import GridConfig
+from lgas_jax._src.scene.scene import make_scene, sample_scenes
+from lgas_jax._src.sensing.voxels import GridConfig
 
 BACKENDS = ("spacy", "rules")
 GRID = GridConfig(voxel=0.02, extent=(1.00, 1.40, 0.40))

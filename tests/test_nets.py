@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from flax import serialization
 
-from lgas_jax._src import nets, predict
-from lgas_jax._src.nets import NetConfig, ROIScoreNet, ScoreNet
-from lgas_jax._src.voxels import VoxelState
+from lgas_jax._src.models import nets
+from lgas_jax._src.models import predict
+from lgas_jax._src.models.nets import NetConfig, ROIScoreNet, ScoreNet
+from lgas_jax._src.sensing.voxels import VoxelState
 from synthetic_data import TINY_NET, make_synthetic
 
 CFG = NetConfig(**TINY_NET)

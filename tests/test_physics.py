@@ -4,8 +4,8 @@ import jax
 import numpy as np
 import pytest
 
-from lgas_jax._src import physics
-from lgas_jax._src.scene import quat_to_mat, sample_scenes
+from lgas_jax._src.scene import physics
+from lgas_jax._src.scene.scene import quat_to_mat, sample_scenes
 
 
 def test_mjx_kinematics_gives_the_world_poses(scenes):

@@ -11,15 +11,18 @@ import numpy as np
 import pytest
 
 import lgas_jax as lg
-from lgas_jax._src.catalog import BOX, CYLINDER, SPHERE
-from lgas_jax._src.nets import NetConfig, init_variables, make_net
-from lgas_jax._src.pipeline import (METHODS, POLICIES, ROBOT, RobotTimeModel, Scorer,
-                                    SensingConfig, get_method, ig_gain, robot_seconds,
-                                    run_episode)
-from lgas_jax._src.pipeline.runner import compiled_episode, episode_args
-from lgas_jax._src.pipeline.removal import FrameObjects, select_object
-from lgas_jax._src.render import render
-from lgas_jax._src.voxels import FREE, OCCUPIED, UNKNOWN
+from lgas_jax._src.scene.catalog import BOX, CYLINDER, SPHERE
+from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
+from lgas_jax._src.planning.methods import METHODS, get_method
+from lgas_jax._src.planning.removal import POLICIES
+from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.planning.scorers import Scorer, ig_gain
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.evaluation.runner import run_episode
+from lgas_jax._src.evaluation.runner import compiled_episode, episode_args
+from lgas_jax._src.planning.removal import FrameObjects, select_object
+from lgas_jax._src.sensing.render import render
+from lgas_jax._src.sensing.voxels import FREE, OCCUPIED, UNKNOWN
 
 GRID = lg.GridConfig(voxel=0.04)
 CFG = SensingConfig(
@@ -166,7 +169,7 @@ def test_same_key_same_episode(tasks, nets, episodes):
 @pytest.mark.parametrize("method", [pytest.param("Oracle", marks=pytest.mark.slow), "ours"])
 def test_vmap_over_scenes_equals_loop(tasks, nets, method):
     m = get_method(method)
-    from lgas_jax._src.pipeline.methods import resolve_scorer
+    from lgas_jax._src.planning.methods import resolve_scorer
 
     scorer, variables = resolve_scorer(m, nets, GRID)
     rois = [lg.roi_for(sc, slot, d, GRID) for sc, _, slot, d in tasks]
@@ -200,7 +203,7 @@ def _blocker_scene():
     anchor is a small cylinder at the front left, the others small objects near the back
     corners and the right wall that block little of the ROI behind the anchor.
     """
-    from lgas_jax._src.catalog import DEFAULT_SLOT_TYPES
+    from lgas_jax._src.scene.catalog import DEFAULT_SLOT_TYPES
 
     z0 = 0.40
     wanted = [(CYLINDER, (0.03, 0.06, 0.0), (0.56, 0.33, z0 + 0.06)),

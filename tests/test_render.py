@@ -5,12 +5,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lgas_jax._src import catalog
-from lgas_jax._src.camera import CameraConfig, camera_rays, look_at_rotation
-from lgas_jax._src.render import render
-from lgas_jax._src.scene import make_scene, quat_yaw_tilt
-from lgas_jax._src.views import ViewConfig, initial_viewpoint, sample_feasible_views
-from lgas_jax._src.voxels import init_grid
+from lgas_jax._src.scene import catalog
+from lgas_jax._src.geometry.camera import CameraConfig, camera_rays, look_at_rotation
+from lgas_jax._src.sensing.render import render
+from lgas_jax._src.scene.scene import make_scene, quat_yaw_tilt
+from lgas_jax._src.sensing.views import ViewConfig, initial_viewpoint, sample_feasible_views
+from lgas_jax._src.sensing.voxels import init_grid
 from mj_reference import mj_render
 
 CAM = CameraConfig(width=96, height=54)
@@ -154,7 +154,7 @@ def test_vmap_over_scenes_and_views_equals_loop(scenes):
 
 
 def test_full_hd_resolution_works():
-    from lgas_jax._src.scene import default_scene
+    from lgas_jax._src.scene.scene import default_scene
 
     s = default_scene()
     cam = CameraConfig(width=1280, height=720)
@@ -168,7 +168,7 @@ def test_full_hd_resolution_works():
 
 
 def test_bad_view_shape():
-    from lgas_jax._src.scene import default_scene
+    from lgas_jax._src.scene.scene import default_scene
 
     with pytest.raises(ValueError, match="view"):
         render(default_scene(), np.zeros(5), CAM)
@@ -186,8 +186,8 @@ def test_tiled_cpu_path_equals_full_path(scenes):
     """trace_tiled (tile culling, the CPU default) sees exactly what trace (every ray against
     every primitive) sees: random scenes with inactive slots, random viewpoints, image sizes
     that the tiles do not divide, and 1280 x 720 once."""
-    from lgas_jax._src.render import render_jit
-    from lgas_jax._src.scene import default_scene
+    from lgas_jax._src.sensing.render import render_jit
+    from lgas_jax._src.scene.scene import default_scene
 
     for cam in (CAM, CameraConfig(width=50, height=37)):
         for i in range(4):
@@ -203,7 +203,7 @@ def test_tiled_cpu_path_equals_full_path(scenes):
 
 def test_tiled_path_under_vmap(scenes):
     """The tiled path batched over scenes and over viewpoints equals the full path."""
-    from lgas_jax._src.render import render_jit
+    from lgas_jax._src.sensing.render import render_jit
 
     batch = scenes[4:7]
     views = jax.vmap(initial_viewpoint)(batch)
@@ -249,7 +249,7 @@ def test_normals_are_signed_distance_gradients():
     not defined, are left out."""
     import mujoco
 
-    from lgas_jax._src.render import _trace_tiled_per_view, trace
+    from lgas_jax._src.sensing.render import _trace_tiled_per_view, trace
 
     objs = [dict(type=catalog.BOX, size=(0.05, 0.1, 0.07), pos=(1.1, -0.25, 0.0),
                  quat=np.asarray(quat_yaw_tilt(-0.7, 0.3))),

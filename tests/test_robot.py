@@ -13,12 +13,13 @@ import pytest
 
 import lgas_jax as lg
 from lgas_jax._src.language import DIRECTION_AXIS, DIRECTION_SIGN, DIRECTIONS
-from lgas_jax._src.nets import NetConfig, init_variables, make_net
-from lgas_jax._src.pipeline import SensingConfig, run_episode
-from lgas_jax._src.pipeline.removal import frame_objects
-from lgas_jax._src.render import Render
+from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.evaluation.runner import run_episode
+from lgas_jax._src.planning.removal import frame_objects
+from lgas_jax._src.sensing.render import Render
 from lgas_jax._src.robot.frames import FrameError, Intrinsics, SessionError
-from lgas_jax._src.robot.noise import (SEG_UNLABELLED, SENSOR_PRESETS, SensorNoise,
+from lgas_jax._src.sensing.noise import (SEG_UNLABELLED, SENSOR_PRESETS, SensorNoise,
                                        apply_sensor_noise, frame_noise_key)
 from lgas_jax._src.robot.recording import (RecordingError, load_recording, record_episode,
                                            replay, replay_mismatches, save_recording)
@@ -365,7 +366,7 @@ def test_the_robot_path_needs_no_simulator():
         sys.modules["mujoco"] = None  # any `import mujoco` now raises ImportError
         import jax, numpy as np
         import lgas_jax as lg
-        from lgas_jax._src.nets import NetConfig, init_variables, make_net
+        from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
         grid, cam = lg.GridConfig(voxel=0.04), lg.CameraConfig(width=80, height=45)
         cfg = lg.SensingConfig(grid=grid, cam=cam, mpc=lg.MPCConfig(
             num_uniform=64, iterations=2, num_samples=32, num_elites=16))

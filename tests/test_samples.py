@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lgas_jax._src import samples as S
+from lgas_jax._src.data import samples as S
 from synthetic_data import SMALL_VOXEL, make_synthetic
 
 SHARD = 12

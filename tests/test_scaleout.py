@@ -14,8 +14,8 @@ import jax
 import numpy as np
 import pytest
 
-from lgas_jax._src import checkpoint as ckpt
-from lgas_jax._src import distributed as D
+from lgas_jax._src.models import checkpoint as ckpt
+from lgas_jax._src.runtime import distributed as D
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEVICES = 4
@@ -107,7 +107,7 @@ def test_generation_plan_keeps_the_1_device_chunks():
     """Every call covers whole 1-device chunks of batch_scenes scenes (see datagen._plan)."""
     from types import SimpleNamespace
 
-    from lgas_jax._src.datagen import _plan
+    from lgas_jax._src.data.datagen import _plan
 
     devs = [SimpleNamespace(process_index=jax.process_index(), id=i) for i in range(4)]
     mesh = SimpleNamespace(size=4, devices=np.array(devs, dtype=object))

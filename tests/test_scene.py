@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lgas_jax._src import catalog
-from lgas_jax._src.mjcf import scene_to_mjcf
-from lgas_jax._src.scene import (SHELF_PART_NAMES, SceneConfig, default_scene, sample_scene,
+from lgas_jax._src.scene import catalog
+from lgas_jax._src.scene.mjcf import scene_to_mjcf
+from lgas_jax._src.scene.scene import (SHELF_PART_NAMES, SceneConfig, default_scene, sample_scene,
                                  sample_scenes, scene_from_dict, scene_to_dict)
 
 
@@ -49,7 +49,7 @@ def test_objects_inside_and_not_interpenetrating(scenes):
         for c in d.contact[: d.ncon]:
             n1, n2 = m.geom(c.geom1).name, m.geom(c.geom2).name
             assert c.dist > -2e-4, f"scene {i}: {n1} penetrates {n2} by {-c.dist:.4f} m"
-        from lgas_jax._src.physics import contained
+        from lgas_jax._src.scene.physics import contained
         assert bool(contained(s, tol=1e-4))
 
 

@@ -7,11 +7,12 @@ import jax
 import numpy as np
 import pytest
 
-from lgas_jax._src import checkpoint as ckpt
-from lgas_jax._src import nets, predict
-from lgas_jax._src import samples as S
-from lgas_jax._src import training as T
-from lgas_jax._src.nets import NetConfig
+from lgas_jax._src.models import checkpoint as ckpt
+from lgas_jax._src.models import nets
+from lgas_jax._src.models import predict
+from lgas_jax._src.data import samples as S
+from lgas_jax._src.models import training as T
+from lgas_jax._src.models.nets import NetConfig
 from synthetic_data import SMALL_VOXEL, TINY_NET, make_synthetic
 
 CFG = NetConfig(**TINY_NET)
@@ -129,7 +130,7 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 
 def test_cli_on_generated_dataset(tmp_path, capsys):
-    from lgas_jax._src.train_cli import main
+    from lgas_jax._src.interface.cli.train import main
 
     def make_fn(key, index):
         return make_synthetic(key, 24, samples_per_scene=3, scene_id_offset=100 * index)

@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lgas_jax._src import catalog
-from lgas_jax._src.camera import CameraConfig, project
-from lgas_jax._src.scene import make_scene
-from lgas_jax._src.views import initial_viewpoint, sample_feasible_views
-from lgas_jax._src.voxels import (FREE, OCCUPIED, OUTSIDE, UNKNOWN, GridConfig, coverage,
+from lgas_jax._src.scene import catalog
+from lgas_jax._src.geometry.camera import CameraConfig, project
+from lgas_jax._src.scene.scene import make_scene
+from lgas_jax._src.sensing.views import initial_viewpoint, sample_feasible_views
+from lgas_jax._src.sensing.voxels import (FREE, OCCUPIED, OUTSIDE, UNKNOWN, GridConfig, coverage,
                                   init_grid, interior_mask, observe, voxel_centers)
 
 CAM = CameraConfig(width=160, height=90)
@@ -58,7 +58,7 @@ def test_empty_shelf_head_on_observes_the_frustum():
     labels = np.asarray(after.labels)
     c = np.asarray(voxel_centers(s), np.float64).reshape(-1, 3)
     # independent projection in NumPy
-    from lgas_jax._src.camera import look_at_rotation
+    from lgas_jax._src.geometry.camera import look_at_rotation
     rot = np.asarray(look_at_rotation(view), np.float64)
     pc = (c - np.asarray(view[:3], np.float64)) @ rot
     u = CAM.fx * pc[:, 0] / pc[:, 2] + CAM.cx
@@ -205,8 +205,8 @@ def test_library_pallas_kernel_equals_integrate_under_vmap():
     from its parameter row), in interpret mode, gives integrate's labels on two frames and
     under a nested vmap; the rule is exact, so any float change to either side fails it."""
     import lgas_jax as lg
-    from lgas_jax._src.camera import look_at_rotation
-    from lgas_jax._src.integrate_gpu import integrate_rt_pallas
+    from lgas_jax._src.geometry.camera import look_at_rotation
+    from lgas_jax._src.sensing.integrate_gpu import integrate_rt_pallas
 
     cam = lg.CameraConfig(width=64, height=36)
     scenes = lg.sample_scenes(jax.random.PRNGKey(5), lg.SceneConfig(), 2)
@@ -240,7 +240,7 @@ def test_integrate_kernel_choice(monkeypatch):
     from jax import export
 
     import lgas_jax as lg
-    from lgas_jax._src import voxels
+    from lgas_jax._src.sensing import voxels
 
     cam = lg.CameraConfig(width=64, height=36)
     scenes = lg.sample_scenes(jax.random.PRNGKey(3), lg.SceneConfig(), 2)

@@ -5,10 +5,10 @@
 import jax
 import numpy as np
 
-from lgas_jax._src.checkpoint import load_scorenet
-from lgas_jax._src.datagen import make_samples
-from lgas_jax._src.predict import TRUNK_DTYPES, predict_coverage
-from lgas_jax._src.training import regression_metrics
+from lgas_jax._src.models.checkpoint import load_scorenet
+from lgas_jax._src.data.datagen import make_samples
+from lgas_jax._src.models.predict import TRUNK_DTYPES, predict_coverage
+from lgas_jax._src.models.training import regression_metrics
 
 
 def test_shipped_scorers_predict_held_out_coverage():

@@ -23,7 +23,7 @@ export PYTHONUNBUFFERED=1
 now() { date +%s.%N; }
 python -c "import jax; print('jax', jax.__version__, jax.devices())" 2>&1 | tee -a "$LOG"
 t0=$(now)
-[ "$GENERATE" = 0 ] || python -m lgas_jax._src.cli generate --samples "$SAMPLES" --shard-size "$SHARD" --out "$DATA" \
+[ "$GENERATE" = 0 ] || python -m lgas_jax._src.interface.cli.main generate --samples "$SAMPLES" --shard-size "$SHARD" --out "$DATA" \
   --seed 0 --batch-scenes "$BATCH_SCENES" 2>&1 | tr '\r' '\n' | grep -v 'sample/s\]$' \
   | tail -n 5 | tee -a "$LOG"
 echo "generate_seconds $(awk "BEGIN{print $(now) - $t0}")" | tee -a "$LOG"

@@ -14,7 +14,7 @@ import json
 import os
 import re
 
-from lgas_jax._src import samples
+from lgas_jax._src.data import samples
 
 WEIGHTS = os.path.join(os.path.dirname(__file__), "..", "lgas_jax", "weights")
 FILES = {"roi": ("roi_scorenet.json", "ROI-ScoreNet", "ROI coverage after the view"),

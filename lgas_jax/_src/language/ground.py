@@ -16,10 +16,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from lgas_jax._src import catalog
+from lgas_jax._src.scene import catalog
 from lgas_jax._src.language import lexicon as lx
 from lgas_jax._src.language.errors import PromptError
-from lgas_jax._src.scene import rest_extents
+from lgas_jax._src.scene.scene import rest_extents
 
 
 class Obj(NamedTuple):

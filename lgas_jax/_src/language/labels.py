@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from lgas_jax._src import catalog
+from lgas_jax._src.scene import catalog
 from lgas_jax._src.language import lexicon as lx
 from lgas_jax._src.language.errors import PromptError
 from lgas_jax._src.language.ground import Obj, ground_objects

@@ -14,7 +14,7 @@ those synonyms, and the words around them ("to the ... of", "on the ...-hand sid
 
 from __future__ import annotations
 
-from lgas_jax._src import catalog
+from lgas_jax._src.scene import catalog
 
 # name, world axis (0 x, 1 y, 2 z), sign along it, keywords (tuples of lower-case tokens)
 _DIRECTION_TABLE = (

@@ -14,7 +14,7 @@ from lgas_jax._src.language import lexicon as lx
 from lgas_jax._src.language.errors import PromptError
 from lgas_jax._src.language.ground import describable_slots
 from lgas_jax._src.language.roi import roi_nonempty
-from lgas_jax._src.voxels import GridConfig
+from lgas_jax._src.sensing.voxels import GridConfig
 
 # Phrasings that take the anchor right after them ("... {where} the red box").
 DIRECTION_FORMS: dict[str, tuple[str, ...]] = {

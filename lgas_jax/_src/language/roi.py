@@ -21,7 +21,7 @@ from lgas_jax._src.language import lexicon as lx
 from lgas_jax._src.language.errors import PromptError
 from lgas_jax._src.language.ground import describe, ground, scene_vocabulary
 from lgas_jax._src.language.parse import parse_prompt
-from lgas_jax._src.voxels import GridConfig, interior_mask, voxel_centers
+from lgas_jax._src.sensing.voxels import GridConfig, interior_mask, voxel_centers
 
 DIRECTIONS = lx.DIRECTIONS
 _AXIS = np.asarray(lx.DIRECTION_AXIS, np.int32)

@@ -15,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 from flax import struct
 
-from lgas_jax._src.camera import CameraConfig
+from lgas_jax._src.geometry.camera import CameraConfig
 
 MAX_DEPTH_M = 50.0  # a float depth beyond it is taken for millimetres passed as metres
 ORTHO_TOL = 1e-4  # |R^T R - I| allowed: float32 poses from a robot's kinematics are ~1e-7

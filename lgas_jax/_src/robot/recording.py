@@ -24,15 +24,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lgas_jax._src import catalog, fileio
-from lgas_jax._src import render as render_lib
-from lgas_jax._src.camera import camera_pose
-from lgas_jax._src.pipeline.config import SensingConfig
-from lgas_jax._src.pipeline.result import episode_shots
+from lgas_jax._src.scene import catalog
+from lgas_jax._src.runtime import fileio
+from lgas_jax._src.sensing import render as render_lib
+from lgas_jax._src.geometry.camera import camera_pose
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.evaluation.result import episode_shots
 from lgas_jax._src.robot.detections import Detection
 from lgas_jax._src.robot.frames import Intrinsics
-from lgas_jax._src.robot.noise import SensorNoise, apply_sensor_noise, frame_noise_key
-from lgas_jax._src.voxels import GridConfig
+from lgas_jax._src.sensing.noise import SensorNoise, apply_sensor_noise, frame_noise_key
+from lgas_jax._src.sensing.voxels import GridConfig
 
 FORMAT = "lgas-recording-1"
 _SETTINGS = ("c_max", "max_views", "max_removals_per_view", "min_block_score",

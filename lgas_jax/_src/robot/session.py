@@ -30,16 +30,16 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from lgas_jax._src.blocking import blocking_order, blocking_scores, object_points_rt
-from lgas_jax._src.camera import camera_pose
+from lgas_jax._src.planning.blocking import blocking_order, blocking_scores, object_points_rt
+from lgas_jax._src.geometry.camera import camera_pose
 from lgas_jax._src.language import PromptError, Roi, parse_prompt, roi_box, roi_mask
 from lgas_jax._src.language.labels import ground_labels, labels_vocabulary
-from lgas_jax._src.pipeline.config import SensingConfig
-from lgas_jax._src.pipeline.episode import plan_viewpoint
-from lgas_jax._src.pipeline.scorers import Scorer
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.planning.episode import plan_viewpoint
+from lgas_jax._src.planning.scorers import Scorer
 from lgas_jax._src.robot import detections as det_lib
 from lgas_jax._src.robot.frames import Frame, Intrinsics, SessionError, check_frame
-from lgas_jax._src.voxels import coverage, init_grid, integrate_rt
+from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate_rt
 
 
 @struct.dataclass
@@ -144,7 +144,7 @@ class SensingSession:
         if scorenet is False:
             return None, None
         if scorenet is None:
-            from lgas_jax._src.checkpoint import load_scorenet
+            from lgas_jax._src.models.checkpoint import load_scorenet
 
             scorenet = load_scorenet("roi")
         try:

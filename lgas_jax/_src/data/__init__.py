@@ -1,0 +1,1 @@
+"""Training samples: generation and sharded datasets."""

@@ -1,0 +1,1 @@
+"""Running episodes, results, robot time, Table I."""

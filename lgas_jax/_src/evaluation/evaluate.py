@@ -1,0 +1,327 @@
+"""The paper's simulation experiment (§V): N seeded scenes, every method, Table I and Fig. 5.
+
+``evaluate`` samples the scenes (``sample_scenes``), one prompt per scene (``make_prompt`` with
+the grid, so the ROI is never empty), parses and grounds it like a user's prompt, and runs every
+method on every scene -- batched: the jitted episode is vmapped over chunks of ``batch_size``
+scenes (timing="batched", planning time per episode = chunk wall time / scenes in the chunk), or
+one scene per call (timing="episode", the per-episode latency). Compilation is done ahead of
+time and reported apart. All methods share the scenes, prompts and episode keys.
+
+A prompt whose parse grounds to a different object or direction than the one it was generated
+for is counted (``prompt_mismatch``) and the generated ROI is used, so the planners are compared
+on the same task. Objects moved and viewpoints are averaged over all episodes (failures count
+what they did, up to the limits); ``episodes.csv`` has every episode.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lgas_jax._src.runtime import distributed
+from lgas_jax._src.sensing import voxels
+from lgas_jax._src.language import PromptError, make_prompt, roi_for
+from lgas_jax._src.planning import methods as methods_lib
+from lgas_jax._src.evaluation import report
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.evaluation.result import result_from_record
+from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
+from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_options,
+                                           compiled_episode, episode_args, ground_prompt,
+                                           start_precompile)
+from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
+from lgas_jax._src.sensing.views import initial_viewpoint
+
+TIMINGS = ("batched", "episode")
+# Scenes per vmapped call when none is given. A vmapped episode runs until its slowest scene
+# ends (the finished ones still compute, masked), which only pays where the batch runs in
+# parallel: on 2 CPU cores 20 scenes x 3 methods took 106 s in batches of 10 and 75 s one by
+# one (same episodes), on an H100 batches of 100 ran the 800 episodes in 4.5 s of wall
+# (results/gpu_eval_2/).
+DEFAULT_BATCH = {"cpu": 1}
+ACCELERATOR_BATCH = 100
+
+
+def default_batch_size() -> int:
+    """Scenes per vmapped call for the default backend: 1 on a CPU, 100 on an accelerator."""
+    return DEFAULT_BATCH.get(jax.default_backend(), ACCELERATOR_BATCH)
+
+
+@dataclass
+class Task:
+    """One scene's prompt and ROI. density: objects in the ROI / ROI volume (objects per m^3;
+    objects = active slots other than the anchor whose centre lies in the ROI box)."""
+
+    index: int
+    prompt: str
+    anchor: int
+    direction: str
+    roi: object
+    density: float
+    prompt_ok: bool
+    parse_seconds: float
+
+
+@dataclass
+class EvalResult:
+    """rows: one Table I row per method (report.summarize); episodes: one dict per episode;
+    settings: what was run; compile_seconds: per method."""
+
+    rows: list
+    episodes: list
+    settings: dict
+    compile_seconds: dict = field(default_factory=dict)
+
+
+def region_density(scene, roi) -> float:
+    """Objects in the ROI per m^3 of ROI box (paper Fig. 5's x axis), anchor excluded."""
+    lo, hi = np.asarray(roi.box[0], np.float64), np.asarray(roi.box[1], np.float64)
+    pos = np.asarray(scene.obj_pos, np.float64)
+    inside = np.all((pos >= lo) & (pos <= hi), -1) & np.asarray(scene.active, bool)
+    inside[roi.anchor] = False
+    vol = float(np.prod(np.maximum(hi - lo, 0.0)))
+    return float(inside.sum() / vol) if vol > 0 else 0.0
+
+
+def _host_device():
+    """The CPU device when the default backend is an accelerator, else None (the default
+    device): where ``evaluate`` prepares the prompts and ROIs."""
+    if jax.default_backend() == "cpu":
+        return None
+    try:
+        return jax.devices("cpu")[0]
+    except RuntimeError:  # JAX_PLATFORMS without cpu
+        return None
+
+
+def make_tasks(key, scenes, n: int, grid, backend: str = "auto") -> list:
+    """A prompt per scene, parsed and grounded like a user's (see the module doc)."""
+    from lgas_jax._src.language import parse_prompt
+
+    parse_prompt("show me behind the box", backend=backend)  # load the parser outside timing
+    tasks = []
+    for i in range(n):
+        sc = scenes[i]
+        text, slot, direction = make_prompt(jax.random.fold_in(key, i), sc, grid=grid)
+        t0 = time.perf_counter()
+        try:
+            roi, cmd = ground_prompt(text, sc, grid, backend)
+            ok = roi.anchor == slot and cmd.direction == direction
+        except PromptError:
+            ok = False
+        dt = time.perf_counter() - t0
+        if not ok:
+            roi = roi_for(sc, slot, direction, grid)
+        tasks.append(Task(i, text, slot, direction, roi, region_density(sc, roi), ok, dt))
+    return tasks
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def _chunk_step(batch_size, timing, mesh) -> int:
+    step = batch_size if timing == "batched" else 1
+    return step * mesh.size if mesh is not None else step  # batch_size scenes per device
+
+
+def _vmapped(step, mesh) -> bool:
+    """Whether chunks go through the vmapped program; a chunk of one scene on one device runs
+    the single-scene program (the same episodes as timing="episode", to the last bit)."""
+    return step > 1 or mesh is not None
+
+
+def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, policy, mesh):
+    """The core's arguments for the chunk of ``step`` scenes starting at ``a``."""
+    if _vmapped(step, mesh):  # pad the last chunk with its last scene: one compile
+        idx = jnp.asarray(np.minimum(np.arange(a, a + step), n - 1))
+        args = episode_args(keys[idx], _take(scenes, idx), boxes[idx], masks[idx], variables,
+                            policy)
+    else:
+        args = episode_args(keys[a], _take(scenes, a), boxes[a], masks[a], variables, policy)
+    return distributed.place(args, mesh, EPISODE_AXES) if mesh is not None else args
+
+
+def _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, workers,
+                      longest_first: bool = True, options: dict | None = None):
+    """Start compiling every method's episode program (runner.start_precompile) -> ``wait()``,
+    which returns {method name: seconds}. nets_of: method name -> (Scorer, variables); scenes,
+    boxes and masks may be abstract (ShapeDtypeStruct leaves) when mesh is None."""
+    n, jobs = len(keys), []
+    for m in chosen:
+        scorer, variables = nets_of[m.name]
+
+        def chunk(keys, scenes, boxes, masks, variables=variables, policy=m.policy):
+            return _chunk_args(0, step, n, keys, scenes, boxes, masks, variables, policy, mesh)
+
+        args = chunk(keys, scenes, boxes, masks) if mesh is not None else jax.eval_shape(
+            chunk, keys, scenes, boxes, masks)
+        jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
+    wait = start_precompile(jobs, workers, longest_first, options)
+    return lambda: {m.name: s for m, s in zip(chosen, wait())}
+
+
+def _abstract_inputs(k_scene, scene_cfg, n: int, grid):
+    """Shapes of the scenes and of the stacked ROI boxes (n, 2, 3) and masks (n, X, Y, Z) that
+    ``evaluate`` prepares: enough to compile the episode programs meanwhile."""
+    scenes = jax.eval_shape(lambda k: sample_scenes(k, scene_cfg, n), k_scene)
+    return (scenes, jax.ShapeDtypeStruct((n, 2, 3), jnp.float32),
+            jax.ShapeDtypeStruct((n, *grid.shape), jnp.bool_))
+
+
+def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, robot,
+                bar, mesh=None, options=None):
+    n, out, compile_s = len(tasks), [], 0.0
+    vmapped = _vmapped(step, mesh)
+    v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
+    for a in range(0, n, step):
+        real = min(step, n - a)
+        args = _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, method.policy,
+                           mesh)
+        exe, cs = compiled_episode(vmapped, scorer, cfg, args, mesh, options)
+        compile_s += cs
+        t0 = time.perf_counter()
+        rec = distributed.to_host(jax.block_until_ready(exe(*args)))
+        per = (time.perf_counter() - t0) / real
+        for j in range(real):
+            i = a + j
+            one = _take(rec, j) if vmapped else rec
+            t = tasks[i]
+            res = result_from_record(one, v0s[i], method.name, t.prompt, robot,
+                                     planning_seconds=per, parse_seconds=t.parse_seconds)
+            out.append(report.episode_row(res, t))
+        if bar is not None:
+            bar.update(real)
+    return out, compile_s
+
+
+def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | None = None,
+             scene_cfg: SceneConfig | None = None, nets: dict | None = None,
+             allow_untrained: bool = False, batch_size: int | None = None,
+             timing: str = "batched",
+             robot: RobotTimeModel = ROBOT, progress: bool = True,
+             backend: str = "auto", devices: int | None = None, mesh=None,
+             compile_workers: int | None = None, xla_options: dict | None = None
+             ) -> EvalResult:
+    """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
+
+    key: PRNG key (same key, same table up to timings); methods: registry names (default all);
+    cfg: SensingConfig; nets / allow_untrained: as in ``run_episode`` (default: the shipped
+    weights via ``load_scorenet``); batch_size: scenes per vmapped call (default
+    ``default_batch_size()``: 1 on a CPU, 100 on an accelerator); timing: "batched" or
+    "episode" (see the module doc); progress: tqdm bars; devices / mesh: split each batched
+    call's scenes over a device mesh (batch_size scenes per device; "batched" timing only);
+    compile_workers: threads that compile the methods' programs before the first episode
+    (default: one per program up to the CPU count; 1 = one after the other); xla_options:
+    XLA compiler options of the episode programs ({name: value} as XLA_FLAGS names them
+    without the dashes, e.g. {"xla_gpu_autotune_level": "0"}; an unknown name raises).
+    The table equals the 1-device table with the same batch_size, timings aside.
+    """
+    mesh = distributed.resolve_mesh(devices, mesh)
+    if mesh is not None and timing == "episode":
+        raise ValueError("timing='episode' runs one scene at a time; use timing='batched' "
+                         "with devices/mesh")
+    names = list(methods_lib.METHODS) if methods is None else list(methods)
+    chosen = [methods_lib.get_method(m) for m in names]
+    if len({m.name for m in chosen}) != len(chosen):
+        raise ValueError(f"methods lists a method twice: {names}")
+    if not isinstance(n_scenes, (int, np.integer)) or n_scenes < 1:
+        raise ValueError(f"n_scenes must be a positive integer, got {n_scenes!r}")
+    if batch_size is None:
+        batch_size = default_batch_size()
+    if not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+    if timing not in TIMINGS:
+        raise ValueError(f"timing must be one of {TIMINGS}, got {timing!r}")
+    if compile_workers is not None and (not isinstance(compile_workers, (int, np.integer))
+                                        or compile_workers < 1):
+        raise ValueError(f"compile_workers must be a positive integer, got {compile_workers!r}")
+    xla_options = check_compiler_options(xla_options)
+    cfg = SensingConfig() if cfg is None else cfg
+    scene_cfg = SceneConfig() if scene_cfg is None else scene_cfg
+    batch_size = min(int(batch_size), int(n_scenes))
+    n = int(n_scenes)
+    t_start = time.perf_counter()
+    k_scene, k_prompt, k_ep = jax.random.split(key, 3)
+    keys = jax.random.split(k_ep, n)
+    nets_of = {m.name: methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
+               for m in chosen}  # the weights
+    step = _chunk_step(batch_size, timing, mesh)
+    if progress:
+        print(f"compiling the episode programs of {len(chosen)} methods ...", file=sys.stderr,
+              flush=True)
+    # The programs need only the inputs' shapes: without a mesh (whose arrays must be placed
+    # first) they compile in threads while the scenes, prompts and ROIs are made below.
+    t_compile = time.perf_counter()
+    wait = None
+    if mesh is None:
+        a_scenes, a_boxes, a_masks = _abstract_inputs(k_scene, scene_cfg, n, cfg.grid)
+        wait = _start_precompile(chosen, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
+                                 mesh, compile_workers, options=xla_options)
+    t_data = time.perf_counter()
+    scenes = sample_scenes(k_scene, scene_cfg, n)
+    host = _host_device()  # None: the default device
+    with jax.default_device(host):  # per-scene small programs, each a sync on an accelerator
+        tasks = make_tasks(jax.device_put(k_prompt, host), jax.device_put(scenes, host), n,
+                           cfg.grid, backend)
+    boxes = jnp.asarray(np.stack([np.asarray(t.roi.box) for t in tasks]), jnp.float32)
+    masks = jnp.asarray(np.stack([np.asarray(t.roi.mask) for t in tasks]), jnp.bool_)
+    # scenes, prompts and ROIs, weights (lowering the programs excluded)
+    setup_wall = (t_compile - t_start) + (time.perf_counter() - t_data)
+    if wait is None:
+        wait = _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
+                                 compile_workers, options=xla_options)
+    compile_s = wait()
+    t0 = time.perf_counter()
+    compile_wall = t0 - t_compile  # first lowering to last executable, overlapping the setup
+    startup_wall = t0 - t_start
+    episodes, late_compile = [], 0.0
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate")
+    for m in chosen:
+        if bar is not None:
+            bar.set_postfix(method=m.name)
+        rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks, cfg,
+                                 step, robot, bar, mesh, xla_options)
+        compile_s[m.name] += late  # only a chunk shape the precompile did not see
+        late_compile += late
+        episodes += rows
+    if bar is not None:
+        bar.close()
+    episodes_wall = time.perf_counter() - t0
+    untrained = _untrained(chosen, nets, allow_untrained)
+    settings = dict(n_scenes=int(n_scenes), methods=[m.name for m in chosen],
+                    batch_size=batch_size, timing=timing, sensing=cfg.to_dict(),
+                    robot=robot.to_dict(), untrained_nets=untrained,
+                    prompt_mismatch=int(sum(not t.prompt_ok for t in tasks)),
+                    device=jax.devices()[0].platform, jax=jax.__version__,
+                    setup_wall_seconds=setup_wall, compile_wall_seconds=compile_wall,
+                    startup_wall_seconds=startup_wall, episodes_wall_seconds=episodes_wall,
+                    late_compile_seconds=late_compile, xla_options=xla_options or {},
+                    integrate_kernel=voxels.integrate_kernel())
+    rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])
+            for m in chosen]
+    return EvalResult(rows=rows, episodes=episodes, settings=settings, compile_seconds=compile_s)
+
+
+def _untrained(chosen, nets, allow_untrained) -> list:
+    """Net kinds that ran without trained weights (flagged in the table)."""
+    from lgas_jax._src.models.checkpoint import WeightsNotFoundError, load_scorenet
+
+    out = []
+    for kind in sorted({m.net_kind for m in chosen if m.net_kind}):
+        if nets is not None and kind in nets:
+            continue
+        try:
+            load_scorenet(kind)
+        except WeightsNotFoundError:
+            out.append(kind)
+    return out
+

@@ -1,0 +1,172 @@
+"""Table I (Markdown + CSV, beside the paper's numbers) and the region-density figure (§V).
+
+Host-side only: rows are plain dicts made from EpisodeResults by ``episode_row``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+
+import numpy as np
+
+from lgas_jax._src.runtime import fileio
+from lgas_jax._src.planning.methods import PAPER_TABLE
+
+EPISODE_FIELDS = ("method", "scene", "prompt", "anchor", "direction", "prompt_ok", "density",
+                  "success", "objects_moved", "viewpoints", "coverage0", "final_coverage",
+                  "planning_s", "robot_s", "total_s", "robot_move_s", "robot_pick_place_s",
+                  "robot_restore_s", "robot_capture_s", "removed")
+TABLE_FIELDS = ("method", "episodes", "sr_percent", "objects_moved_mean", "objects_moved_std",
+                "viewpoints_mean", "viewpoints_std", "planning_s_mean", "planning_s_std",
+                "robot_s_mean", "robot_s_std", "total_s_mean", "total_s_std",
+                "final_coverage_mean", "paper_sr_percent", "paper_objects_moved",
+                "paper_viewpoints", "paper_time_s")
+
+
+def episode_row(res, task) -> dict:
+    """One episode as a flat dict (EPISODE_FIELDS). Planning time = prompt parsing + core."""
+    plan = res.planning_seconds + res.parse_seconds
+    rb = res.robot_breakdown
+    return dict(method=res.method, scene=task.index, prompt=task.prompt, anchor=task.anchor,
+                direction=task.direction, prompt_ok=bool(task.prompt_ok),
+                density=float(task.density), success=bool(res.success),
+                objects_moved=int(res.objects_moved), viewpoints=int(res.unique_viewpoints),
+                coverage0=float(res.coverage0), final_coverage=float(res.final_coverage),
+                planning_s=float(plan), robot_s=float(res.robot_seconds),
+                total_s=float(plan + res.robot_seconds), robot_move_s=rb["move"],
+                robot_pick_place_s=rb["pick_place"], robot_restore_s=rb["restore"],
+                robot_capture_s=rb["capture"],
+                removed=" | ".join(" ".join(str(s) for s in v) for v in res.removed_per_view))
+
+
+def _ms(x):
+    x = np.asarray(x, np.float64)
+    return (float(x.mean()), float(x.std())) if x.size else (float("nan"), float("nan"))
+
+
+def summarize(method: str, episodes: list) -> dict:
+    """Table I row of one method from its episode rows (means and population stds)."""
+    row = dict(method=method, episodes=len(episodes),
+               sr_percent=100.0 * float(np.mean([e["success"] for e in episodes]))
+               if episodes else float("nan"))
+    for name, col in (("objects_moved", "objects_moved"), ("viewpoints", "viewpoints"),
+                      ("planning_s", "planning_s"), ("robot_s", "robot_s"),
+                      ("total_s", "total_s")):
+        row[name + "_mean"], row[name + "_std"] = _ms([e[col] for e in episodes])
+    row["final_coverage_mean"] = _ms([e["final_coverage"] for e in episodes])[0]
+    paper = PAPER_TABLE.get(method)
+    row.update(paper_sr_percent=paper[0] if paper else None,
+               paper_objects_moved=f"{paper[1][0]}±{paper[1][1]}" if paper else None,
+               paper_viewpoints=f"{paper[2][0]}±{paper[2][1]}" if paper else None,
+               paper_time_s=f"{paper[3][0]}±{paper[3][1]}" if paper else None)
+    return row
+
+
+def _pm(row, name, digits=2):
+    return f"{row[name + '_mean']:.{digits}f} ± {row[name + '_std']:.{digits}f}"
+
+
+def markdown_table(res) -> str:
+    """Table I as Markdown, ours beside the paper's (§V, Table I), with the run's settings."""
+    s = res.settings
+    lines = [f"Table I -- {s['n_scenes']} scenes, timing: {s['timing']}, device: {s['device']}"
+             + (f"; UNTRAINED nets: {', '.join(s['untrained_nets'])} (learned rows are not "
+                "meaningful)" if s.get("untrained_nets") else ""), "",
+             "| Method | SR (%) | # Obj-moved | # Viewpoints | Planning (s) | Robot, modelled (s) "
+             "| Total (s) | Paper SR (%) | Paper # Obj-moved | Paper # Viewpoints | "
+             "Paper time (s) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in res.rows:
+        paper = [str(r[k]) if r[k] is not None else "--" for k in
+                 ("paper_sr_percent", "paper_objects_moved", "paper_viewpoints", "paper_time_s")]
+        lines.append(f"| {r['method']} | {r['sr_percent']:.0f} | {_pm(r, 'objects_moved')} | "
+                     f"{_pm(r, 'viewpoints')} | {_pm(r, 'planning_s')} | "
+                     f"{_pm(r, 'robot_s', 1)} | {_pm(r, 'total_s', 1)} | " + " | ".join(paper)
+                     + " |")
+    lines += ["", f"Prompts whose parse grounded elsewhere (generated ROI used): "
+              f"{s['prompt_mismatch']} of {s['n_scenes']}.",
+              "Means ± population std over all episodes (failures included). Planning = prompt "
+              "parsing + the jitted episode, compile excluded"
+              + (" (batched: chunk wall time / scenes in the chunk)" if s["timing"] == "batched"
+                 else "") + "; robot time modelled (robot_time.py)."]
+    return "\n".join(lines) + "\n"
+
+
+def _csv(rows, fields) -> bytes:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    return buf.getvalue().encode()
+
+
+def density_bins(densities, n_bins: int = 4):
+    """Quantile bin edges (at most n_bins bins, distinct edges) and each value's bin index."""
+    d = np.asarray(densities, np.float64)
+    edges = np.unique(np.quantile(d, np.linspace(0, 1, n_bins + 1))) if d.size else np.zeros(1)
+    if edges.size < 2:
+        edges = np.array([d.min() - 0.5, d.max() + 0.5]) if d.size else np.array([0.0, 1.0])
+    idx = np.clip(np.searchsorted(edges, d, side="right") - 1, 0, edges.size - 2)
+    return edges, idx
+
+
+def density_figure_png(res, n_bins: int = 4) -> bytes:
+    """PNG bytes of the region-density figure: SR, objects moved, viewpoints vs density bin."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    eps = res.episodes
+    first = res.settings["methods"][0]
+    scenes = [e for e in eps if e["method"] == first]
+    edges, _ = density_bins([e["density"] for e in scenes], n_bins)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    for name in res.settings["methods"]:
+        rows = [e for e in eps if e["method"] == name]
+        idx = np.clip(np.searchsorted(edges, [e["density"] for e in rows], side="right") - 1,
+                      0, edges.size - 2)
+        for ax, col, scale in zip(axes, ("success", "objects_moved", "viewpoints"),
+                                  (100.0, 1.0, 1.0)):
+            y = [scale * np.mean([r[col] for r, b in zip(rows, idx) if b == k])
+                 if np.any(idx == k) else np.nan for k in range(centres.size)]
+            ax.plot(centres, y, marker="o", label=name)
+    for ax, title in zip(axes, ("SR (%)", "# objects moved", "# viewpoints")):
+        ax.set_xlabel("region density (objects / m³)")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{res.settings['n_scenes']} scenes, {centres.size} quantile bins of region "
+                 "density" + (" -- UNTRAINED nets" if res.settings.get("untrained_nets") else ""))
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def write_results(res, out_dir, command: str | None = None) -> list:
+    """Write table.md, table.csv, episodes.csv, density.png and run.json (settings, command)
+    atomically into ``out_dir``; returns the paths."""
+    out_dir = os.fspath(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    md = markdown_table(res)
+    if command:
+        md = f"Command: `{command}`\n\n" + md
+    files = {"table.md": md.encode(), "table.csv": _csv(res.rows, TABLE_FIELDS),
+             "episodes.csv": _csv(res.episodes, EPISODE_FIELDS),
+             "density.png": density_figure_png(res),
+             "run.json": (json.dumps(dict(command=command, settings=res.settings,
+                                          compile_seconds=res.compile_seconds), indent=1,
+                                     default=str) + "\n").encode()}
+    paths = []
+    for name, data in files.items():
+        path = os.path.join(out_dir, name)
+        fileio.atomic_write_bytes(path, data)
+        paths.append(path)
+    return paths

@@ -1,0 +1,223 @@
+"""The Python edge of the episode (episode.py): its compiled programs and ``run_episode``.
+
+``compiled_episode`` compiles the (vmapped) core ahead of time and caches the executable per
+argument shapes, so timed calls never include compilation; ``start_precompile`` compiles
+several programs at once in the background (evaluate.py: every method's, while it prepares the
+scenes and prompts).
+``run_episode`` runs ONE scene from a prompt: prompt -> ROI (§III-B), the jitted core, timing,
+modelled robot time, and the images the user sees, re-rendered from the record.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lgas_jax._src.planning import methods as methods_lib
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.planning.episode import sensing_episode
+from lgas_jax._src.evaluation.result import EpisodeResult, episode_images, result_from_record
+from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
+from lgas_jax._src.planning.scorers import Scorer
+from lgas_jax._src.scene.scene import Scene
+from lgas_jax._src.sensing.views import initial_viewpoint
+
+
+def _batched_episodes(keys, scenes, roi_boxes, roi_masks, variables, policy, *, scorer, cfg):
+    """``sensing_episode`` vmapped over a leading scene axis (net weights and policy shared)."""
+    one = functools.partial(sensing_episode, scorer=scorer, cfg=cfg)
+    return jax.vmap(one, in_axes=(0, 0, 0, 0, None, None))(keys, scenes, roi_boxes, roi_masks,
+                                                           variables, policy)
+
+
+_JITS = {False: jax.jit(sensing_episode, static_argnames=("scorer", "cfg")),
+         True: jax.jit(_batched_episodes, static_argnames=("scorer", "cfg"))}
+_COMPILED: dict = {}
+
+
+# vmap axes of episode_args: keys, scenes, ROI boxes, ROI masks batched; weights, policy shared
+EPISODE_AXES = (0, 0, 0, 0, None, None)
+
+
+def _signature(batched, scorer, cfg, args, mesh, options=None):
+    leaves, tree = jax.tree_util.tree_flatten(args)
+    return (batched, scorer, cfg, tree, mesh, tuple(sorted((options or {}).items())),
+            tuple((x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves))
+
+
+def _lower(batched, scorer, cfg, args, mesh):
+    if mesh is None:
+        return _JITS[batched].lower(*args, scorer=scorer, cfg=cfg)
+    from lgas_jax._src.runtime import distributed
+
+    return distributed.sharded_vmap(sensing_episode, mesh, EPISODE_AXES, scorer=scorer,
+                                    cfg=cfg).lower(*args)
+
+
+def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, mesh=None,
+                     options: dict | None = None):
+    """(executable, compile seconds) of the (batched) core for these argument shapes.
+
+    Compiled ahead of time and cached, so timed calls never include compilation; the compile
+    seconds are 0.0 on a cache hit. mesh: a device mesh (distributed.make_mesh) splits a
+    batched call's scenes over its devices (args placed with distributed.place). options: XLA
+    compiler options of this program (e.g. {"xla_gpu_autotune_level": "0"}; as XLA_FLAGS
+    names them, without the dashes).
+    """
+    sig = _signature(batched, scorer, cfg, args, mesh, options)
+    if sig in _COMPILED:
+        return _COMPILED[sig], 0.0
+    t0 = time.perf_counter()
+    exe = _lower(batched, scorer, cfg, args, mesh).compile(compiler_options=options)
+    _COMPILED[sig] = exe
+    return exe, time.perf_counter() - t0
+
+
+def check_compiler_options(options: dict | None) -> dict | None:
+    """options (XLA compiler options, {name: value}) or None; ValueError naming a bad one.
+
+    Compiles a one-operation program with them, so a typo fails before minutes of compiling.
+    """
+    if not options:
+        return None
+    if not isinstance(options, dict) or not all(isinstance(k, str) for k in options):
+        raise ValueError(f"XLA options must be a dict of option names, got {options!r}")
+    try:
+        jax.jit(jnp.negative).lower(jnp.float32(0)).compile(compiler_options=dict(options))
+    except Exception as e:  # XLA's INVALID_ARGUMENT names the option it rejects
+        raise ValueError(f"bad XLA compiler option in {options}: {e}") from None
+    return dict(options)
+
+
+# Lowering order of start_precompile, longest XLA compile first so that it starts first:
+# first-call compile seconds per scorer kind, H100, batches of 100 (results/gpu_eval/run.json):
+# oracle 23.1, roi 21.7, random 17.4, ig 16.4, scene 16.3
+_COMPILE_RANK = {"oracle": 0, "roi": 1, "random": 2, "ig": 3, "scene": 4}
+
+
+def start_precompile(jobs, workers: int | None = None, longest_first: bool = True,
+                     options: dict | None = None):
+    """Start compiling several episode programs: jobs = [(batched, scorer, cfg, args, mesh)];
+    returns ``wait()``, which blocks until all are compiled and returns each job's seconds.
+
+    args may be abstract (jax.ShapeDtypeStruct leaves): only shapes and dtypes are needed, so
+    a caller can start compiling before its data exist and prepare them meanwhile. Tracing and
+    lowering run here, one after the other (Python), the program expected to compile longest
+    first (_COMPILE_RANK; longest_first=False: in the jobs' order); each XLA compilation,
+    which releases the GIL, runs in a worker thread as soon as its program is lowered
+    (workers: default one per program, at most os.cpu_count()). The executables land in the
+    cache that ``compiled_episode`` reads (options: as there, for every job). A job's seconds
+    are its lowering + its own compile (0.0 for a program already compiled or repeated in
+    ``jobs``); their sum exceeds the wall.
+    """
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    seconds, first = [0.0] * len(jobs), {}
+    for i, job in enumerate(jobs):  # the first job of each program not compiled yet
+        sig = _signature(*job, options)
+        if sig not in _COMPILED:
+            first.setdefault(sig, i)
+    if not first:
+        return lambda: seconds
+
+    def build(lowered):
+        t0 = time.perf_counter()
+        return lowered.compile(compiler_options=options), time.perf_counter() - t0
+
+    pool = ThreadPoolExecutor(max_workers=workers or min(len(first), os.cpu_count() or 1))
+    futures = []
+    try:
+        order = sorted(first.items(), key=lambda kv: _COMPILE_RANK.get(jobs[kv[1]][1].kind, 0)
+                       ) if longest_first else first.items()
+        for sig, i in order:
+            t0 = time.perf_counter()
+            lowered = _lower(*jobs[i])
+            futures.append((i, sig, time.perf_counter() - t0, pool.submit(build, lowered)))
+    finally:
+        pool.shutdown(wait=False)  # the submitted compiles run on; wait() collects them
+
+    def wait() -> list[float]:
+        for i, sig, lower_s, fut in futures:
+            _COMPILED[sig], compile_s = fut.result()
+            seconds[i] = lower_s + compile_s
+        return seconds
+
+    return wait
+
+
+def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):
+    """Canonical dtypes of the core's arguments (one cache entry per shape)."""
+    key = jnp.asarray(key)
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    f = jax.tree_util.tree_map(jnp.asarray, scene)
+    return (jnp.asarray(key, jnp.uint32), f, jnp.asarray(roi_box, jnp.float32),
+            jnp.asarray(roi_mask, bool), jax.tree_util.tree_map(jnp.asarray, variables),
+            jnp.int32(policy))
+
+
+def check_one_scene(scene) -> None:
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+    if scene.batch_shape:
+        raise ValueError(f"expected ONE scene, got a batch of shape {scene.batch_shape}; index "
+                         "it (scenes[i]) or use evaluate() for batches")
+
+
+def ground_prompt(prompt, scene, grid, backend: str = "auto"):
+    """(Roi, Command or None) of a prompt (str) or a ready Roi (paper §III-B)."""
+    from lgas_jax._src.language import Roi, ground, parse_prompt, roi_for, scene_vocabulary
+
+    if isinstance(prompt, Roi):
+        if tuple(np.shape(prompt.mask)) != grid.shape:
+            raise ValueError(f"the Roi mask has shape {np.shape(prompt.mask)}, the grid "
+                             f"{grid.shape}")
+        return prompt, None
+    cmd = parse_prompt(prompt, backend=backend, vocabulary=scene_vocabulary(scene))
+    return roi_for(scene, ground(scene, cmd), cmd.direction, grid), cmd
+
+
+def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
+                cfg: SensingConfig | None = None, nets: dict | None = None,
+                allow_untrained: bool = False, images: bool = True, backend: str = "auto",
+                robot: RobotTimeModel = ROBOT) -> EpisodeResult:
+    """Language-guided active sensing of ONE scene (paper Alg. 2) with a registry ``method``.
+
+    key: PRNG key (same key, same episode); prompt: e.g. "show me behind the purple cylinder"
+    (or a ready ``Roi``); method: a key of ``METHODS``; cfg: SensingConfig; nets: optional
+    {"roi"|"scene": (net, variables)} instead of the weights shipped in lgas_jax/weights/
+    (``load_scorenet``); allow_untrained: run a learned method with a random net when no
+    weights are shipped (warns); images: re-render I^0..I^n; backend: prompt parser backend.
+    Raises ValueError (unknown method: lists the registry; bad config), PromptError (prompt).
+    """
+    m = methods_lib.get_method(method)
+    k = jnp.asarray(key)
+    if not ((jnp.issubdtype(k.dtype, jax.dtypes.prng_key) and k.shape == ())
+            or (k.dtype == jnp.uint32 and k.shape == (2,))):
+        raise ValueError(f"key must be one jax.random key (PRNGKey or key), got dtype {k.dtype} "
+                         f"shape {k.shape}")
+    cfg = SensingConfig() if cfg is None else cfg
+    if not isinstance(cfg, SensingConfig):
+        raise TypeError(f"cfg must be a SensingConfig, got {type(cfg).__name__}")
+    check_one_scene(scene)
+    t0 = time.perf_counter()
+    roi, cmd = ground_prompt(prompt, scene, cfg.grid, backend)
+    parse_s = time.perf_counter() - t0
+    scorer, variables = methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
+    args = episode_args(key, scene, roi.box, roi.mask, variables, m.policy)
+    exe, compile_s = compiled_episode(False, scorer, cfg, args)
+    t0 = time.perf_counter()
+    rec = jax.block_until_ready(exe(*args))
+    plan_s = time.perf_counter() - t0
+    res = result_from_record(rec, initial_viewpoint(scene, cfg.views), m.name,
+                             prompt if isinstance(prompt, str) else "", robot,
+                             planning_seconds=plan_s, compile_seconds=compile_s,
+                             parse_seconds=parse_s, roi=roi, command=cmd)
+    if images:
+        res.images = episode_images(scene, res, cfg)
+    return res

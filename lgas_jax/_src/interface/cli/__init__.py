@@ -1,0 +1,1 @@
+"""The ``lgas`` command line, one module per command."""

@@ -1,0 +1,1 @@
+"""Figures of episodes, scenes and evaluations (matplotlib, lazy)."""

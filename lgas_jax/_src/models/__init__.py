@@ -1,0 +1,1 @@
+"""ROI-ScoreNet and ScoreNet: networks, prediction, checkpoints, training."""

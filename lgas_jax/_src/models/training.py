@@ -1,0 +1,379 @@
+"""Supervised training of ROI-ScoreNet / ScoreNet: Adam, MSE, early stopping, resumable.
+
+A run directory holds ``epoch_XXXX.{msgpack,json}`` (full train state after that epoch, the last
+two kept) and ``best.{msgpack,json}`` (the model with the lowest validation RMSE, with its
+metrics). Shuffling is keyed by (seed, epoch), so a run resumed from an epoch checkpoint makes
+the same updates as an uninterrupted one (on the same device and XLA version); a kill inside an
+epoch repeats that epoch.
+"""
+
+from __future__ import annotations
+
+import functools
+import glob
+import math
+import os
+import re
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+from tqdm.auto import tqdm
+
+from lgas_jax._src.runtime import distributed
+from lgas_jax._src.data import samples as samples_lib
+from lgas_jax._src.models.checkpoint import (CheckpointError, read_checkpoint, read_meta,
+                                      restore_into, save_checkpoint, variables_template)
+from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
+
+TARGETS = {"roi": "coverage", "scene": "scene_coverage"}
+
+
+@struct.dataclass
+class TrainConfig:
+    """lr: Adam step; batch: training batch (last partial batch dropped: static shapes, and
+    BatchNorm needs a real batch); epochs: maximum; patience: epochs without a better
+    validation RMSE before stopping; seed: init and shuffling; schedule: "constant" lr, or
+    "cosine" decay from lr to lr/100 over ``epochs`` (a small step at the end lets the net settle
+    into a minimum instead of hopping around it); weight_decay: decoupled (AdamW) decay."""
+
+    lr: float = struct.field(pytree_node=False, default=1e-3)
+    batch: int = struct.field(pytree_node=False, default=64)
+    epochs: int = struct.field(pytree_node=False, default=60)
+    patience: int = struct.field(pytree_node=False, default=8)
+    seed: int = struct.field(pytree_node=False, default=0)
+    schedule: str = struct.field(pytree_node=False, default="constant")
+    weight_decay: float = struct.field(pytree_node=False, default=0.0)
+
+    def __post_init__(self):
+        if not (isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"TrainConfig.lr must be positive, got {self.lr!r}")
+        for name in ("batch", "epochs", "patience"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
+        if self.schedule not in ("constant", "cosine"):
+            raise ValueError(f"TrainConfig.schedule must be 'constant' or 'cosine', got "
+                             f"{self.schedule!r}")
+        if not (isinstance(self.weight_decay, (int, float)) and 0 <= self.weight_decay < 1):
+            raise ValueError(f"TrainConfig.weight_decay must be in [0, 1), got "
+                             f"{self.weight_decay!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"TrainConfig.seed must be a non-negative integer, got {self.seed!r}")
+
+    def resume_key(self) -> dict:
+        """Settings a resumed run must share with the original (epochs may grow)."""
+        key = {"lr": self.lr, "batch": self.batch, "patience": self.patience, "seed": self.seed}
+        if self.schedule != "constant" or self.weight_decay:  # older runs resume as before
+            key.update(schedule=self.schedule, epochs=self.epochs, weight_decay=self.weight_decay)
+        return key
+
+    def optimizer(self, steps_per_epoch: int):
+        """The optax transformation: Adam (or AdamW) with this config's schedule."""
+        lr = self.lr
+        if self.schedule == "cosine":
+            lr = optax.cosine_decay_schedule(self.lr, self.epochs * steps_per_epoch, alpha=0.01)
+        if self.weight_decay:
+            return optax.adamw(lr, weight_decay=self.weight_decay)
+        return optax.adam(lr)
+
+
+def rankdata(a) -> np.ndarray:
+    """Ranks 1..n with ties given their average rank (as scipy.stats.rankdata)."""
+    a = np.asarray(a, np.float64).ravel()
+    order = np.argsort(a, kind="mergesort")
+    s = a[order]
+    first = np.r_[True, s[1:] != s[:-1]]
+    group = np.cumsum(first) - 1
+    starts = np.r_[np.nonzero(first)[0], len(a)]
+    avg = 0.5 * (starts[:-1] + starts[1:] - 1) + 1
+    ranks = np.empty(len(a))
+    ranks[order] = avg[group]
+    return ranks
+
+
+def spearman(a, b) -> float:
+    """Spearman rank correlation; 0.0 when either side is constant (it ranks nothing)."""
+    ra, rb = rankdata(a), rankdata(b)
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    den = math.sqrt(float((ra * ra).sum() * (rb * rb).sum()))
+    return float((ra * rb).sum() / den) if den > 0 else 0.0
+
+
+def regression_metrics(pred, target, mean_baseline: float | None = None) -> dict:
+    """RMSE and MAE in coverage points (×100), Spearman rank correlation, sample count; with
+    ``mean_baseline`` also the RMSE of always predicting it (the bar to beat)."""
+    pred, target = np.asarray(pred, np.float64), np.asarray(target, np.float64)
+    err = pred - target
+    out = {"n": int(len(target)), "rmse_points": 100 * float(np.sqrt(np.mean(err ** 2))),
+           "mae_points": 100 * float(np.mean(np.abs(err))), "spearman": spearman(pred, target)}
+    if mean_baseline is not None:
+        out["mean_baseline_rmse_points"] = 100 * float(
+            np.sqrt(np.mean((target - mean_baseline) ** 2)))
+    return out
+
+
+def _device_data(s: samples_lib.Samples, kind: str, use_roi: bool, mesh=None) -> dict:
+    """The dataset as device arrays; with a mesh, a full copy on every device, so that each
+    device gathers its own slice of a batch locally (no exchange of samples between devices;
+    the default 10k-sample set is ~1.4 GB per copy)."""
+    host = {"grid": np.asarray(s.grid, np.int8), "roi": np.asarray(s.roi, bool) if use_roi
+            else None, "view": np.asarray(s.view, np.float32),
+            "origin": np.asarray(s.origin, np.float32),
+            "target": np.asarray(getattr(s, TARGETS[kind]), np.float32)}
+    if mesh is None:
+        return jax.tree_util.tree_map(jnp.asarray, host)
+    return distributed.replicate(host, mesh)
+
+
+def _take(data, idx):
+    return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), data)
+
+
+@jax.jit
+def gather(data, idx):
+    """The batch ``idx`` (B,) of device-resident ``data``; a separate jit so that the train
+    step's compile does not depend on the dataset size."""
+    return _take(data, idx)
+
+
+@functools.lru_cache(maxsize=8)
+def sharded_gather(mesh):
+    """``gather`` for a dataset replicated over ``mesh``: the batch comes out split over the
+    mesh, each device taking its rows from its own copy."""
+    return jax.jit(_take, out_shardings=distributed.batch_sharding(mesh))
+
+
+def _check_batch(batch: int, mesh) -> None:
+    if mesh is not None and batch % mesh.size:
+        raise ValueError(f"batch {batch} must be a multiple of the {mesh.size} devices (each "
+                         f"device takes batch / devices samples)")
+
+
+@functools.lru_cache(maxsize=16)
+def make_step_fns(net, lr, mesh=None):
+    """(tx, step, predict) for ``net``; cached so that repeated fits reuse the compiles.
+
+    step(params, batch_stats, opt_state, batch) -> (params, batch_stats, opt_state, loss);
+    predict(variables, batch) -> (B,) with BatchNorm in inference mode.
+    mesh: data parallel over it (GSPMD): the batch (B a multiple of mesh.size) split over the
+    devices, params, BatchNorm statistics and optimizer state replicated. The loss and the
+    BatchNorm moments are means over the whole batch, so XLA all-reduces them and the gradients
+    are averaged over devices: the same update as on one device, up to float rounding.
+    """
+    tx = lr if isinstance(lr, optax.GradientTransformation) else optax.adam(lr)
+
+    def loss_fn(params, batch_stats, b):
+        pred, upd = net.apply({"params": params, "batch_stats": batch_stats}, b["grid"], b["roi"],
+                              b["view"], b["origin"], train=True, mutable=["batch_stats"])
+        return jnp.mean((pred - b["target"]) ** 2), upd["batch_stats"]
+
+    def step(params, batch_stats, opt_state, b):
+        (loss, batch_stats), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+            params, batch_stats, b)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), batch_stats, opt_state, loss
+
+    def predict(variables, b):
+        return net.apply(variables, b["grid"], b["roi"], b["view"], b["origin"], train=False)
+
+    donate = () if jax.default_backend() == "cpu" else (0, 1, 2)  # CPU ignores donation, warns
+    if mesh is None:
+        return tx, jax.jit(step, donate_argnums=donate), jax.jit(predict)
+    rep, split = distributed.replicated(mesh), distributed.batch_sharding(mesh)
+    # replicated outputs (loss, predictions) read back on every host without a gather
+    step = jax.jit(step, in_shardings=(rep, rep, rep, split), out_shardings=rep,
+                   donate_argnums=donate)
+    return tx, step, jax.jit(predict, in_shardings=(rep, split), out_shardings=rep)
+
+
+def predict_all(predict, variables, data, batch: int, mesh=None) -> np.ndarray:
+    """Predictions for every sample of ``data``, in fixed-size batches (one compile).
+
+    mesh: ``data`` and ``variables`` replicated over it and ``predict`` made with it
+    (``make_step_fns``); batch must be a multiple of its size.
+    """
+    _check_batch(batch, mesh)
+    take = gather if mesh is None else sharded_gather(mesh)
+    n = int(data["target"].shape[0])
+    out = []
+    for start in range(0, n, batch):
+        idx = np.minimum(np.arange(start, start + batch), n - 1).astype(np.int32)
+        out.append(np.asarray(predict(variables, take(data, jnp.asarray(idx))))[: n - start])
+    return np.concatenate(out)[:n]
+
+
+def _epoch_ckpts(out_dir):
+    found = []
+    for p in glob.glob(os.path.join(out_dir, "epoch_*.json")):
+        m = re.fullmatch(r"epoch_(\d+)\.json", os.path.basename(p))
+        if m:
+            found.append((int(m.group(1)), p[: -len(".json")]))
+    return sorted(found)
+
+
+def _check_samples(s, name, net_cfg):
+    if not isinstance(s, samples_lib.Samples):
+        raise TypeError(f"{name} must be a Samples, got {type(s).__name__}")
+    if tuple(s.grid.shape[1:]) != net_cfg.grid_shape:
+        raise ValueError(f"{name} grids are {tuple(s.grid.shape[1:])}, the net expects "
+                         f"{net_cfg.grid_shape}")
+    return samples_lib.to_numpy(s)
+
+
+def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = TrainConfig(),
+        test=None, data_checksum: str | None = None, extra_meta: dict | None = None,
+        resume: bool = True, progress: bool = True, devices: int | None = None,
+        mesh=None) -> dict:
+    """Train ``kind`` ("roi" | "scene") on Samples ``train``, select on ``val``; returns the
+    best model's metadata (val metrics, and test metrics when ``test`` is given).
+
+    With ``resume`` a run directory that already holds epoch checkpoints continues from the
+    latest (its settings and data checksum must match); without it such a directory is an error.
+    devices / mesh: data-parallel over this many devices (``distributed.make_mesh``) or over
+    ``mesh`` (see ``make_step_fns``); cfg.batch is the global batch and must be a multiple of
+    the device count. Results equal the single-device run within float rounding, and a run may
+    resume on another device count.
+    """
+    mesh = distributed.resolve_mesh(devices, mesh)
+    _check_batch(cfg.batch, mesh)
+    net = make_net(kind, net_cfg)
+    train, val = _check_samples(train, "train", net_cfg), _check_samples(val, "val", net_cfg)
+    if len(train) < cfg.batch:
+        raise ValueError(f"{len(train)} training samples is fewer than one batch ({cfg.batch})")
+    if len(val) < 1:
+        raise ValueError("the validation set is empty")
+    out_dir = os.fspath(out_dir)
+    os.makedirs(out_dir, exist_ok=True)
+    tx, step, predict = make_step_fns(net, cfg.optimizer(len(train) // cfg.batch)
+                                      if cfg.schedule != "constant" or cfg.weight_decay
+                                      else float(cfg.lr), mesh)
+    take = gather if mesh is None else sharded_gather(mesh)
+    d_train = _device_data(train, kind, net.use_roi, mesh)
+    d_val = _device_data(val, kind, net.use_roi, mesh)
+    mean_target = float(np.mean(getattr(train, TARGETS[kind])))
+    base_meta = dict(extra_meta or {}, kind=kind, net_config=net_cfg.to_dict(),
+                     train_config=cfg.resume_key(), data_checksum=data_checksum,
+                     train_mean_target=mean_target, devices=1 if mesh is None else mesh.size)
+
+    key = jax.random.PRNGKey(cfg.seed)
+    variables = init_variables(net, jax.random.fold_in(key, 0))
+    # start at the predict-the-mean baseline: output bias = logit(mean target)
+    m = min(max(mean_target, 0.01), 0.99)
+    variables["params"]["head_net"]["out"]["bias"] = jnp.full((1,), math.log(m / (1 - m)),
+                                                              jnp.float32)
+    params, batch_stats = variables["params"], variables["batch_stats"]
+    opt_state = tx.init(params)
+    best = jax.device_get({"params": params, "batch_stats": batch_stats})  # host copy: the
+    # device buffers of params are donated to the first step on accelerators
+    st = {"epoch": 0, "best_epoch": 0, "best_val_rmse": None, "bad_epochs": 0, "history": [],
+          "stopped_early": False}
+
+    ckpts = _epoch_ckpts(out_dir)
+    if ckpts and not resume:
+        raise CheckpointError(f"{out_dir} already holds a training run; use a new --out or resume")
+    if ckpts:
+        stem = ckpts[-1][1]
+        meta, raw = read_checkpoint(stem)
+        for k in ("kind", "net_config", "train_config", "data_checksum"):
+            if meta.get(k) != base_meta[k]:
+                raise CheckpointError(f"{stem}.json was trained with a different {k} "
+                                      f"({meta.get(k)!r} vs {base_meta[k]!r}); use a new --out")
+        tmpl = {"model": variables_template(net), "best": variables_template(net),
+                "opt_state": jax.eval_shape(tx.init, params)}
+        tree = restore_into(tmpl, raw, stem + ".msgpack")
+        params, batch_stats = tree["model"]["params"], tree["model"]["batch_stats"]
+        opt_state, best = tree["opt_state"], tree["best"]
+        st = {k: meta[k] for k in st}
+    if mesh is not None:  # committed to the mesh up front: the sharded step requires it
+        params, batch_stats, opt_state = distributed.replicate((params, batch_stats, opt_state),
+                                                               mesh)
+
+    def save_best(meta_extra=None):
+        save_checkpoint(os.path.join(out_dir, "best"), best, dict(
+            base_meta, epoch=st["best_epoch"], val=st["history"][st["best_epoch"] - 1]["val"],
+            **(meta_extra or {})))
+
+    if st["best_epoch"]:
+        save_best()  # heals a best.* pair torn by a kill between its two writes
+    shuffle_key = jax.random.fold_in(key, 1)
+    steps = len(train) // cfg.batch
+    t_start = time.perf_counter()  # wall seconds of this process's training, compile included
+    bar = tqdm(total=cfg.epochs, initial=min(st["epoch"], cfg.epochs), unit="epoch",
+               desc=f"train {kind}", disable=not progress)
+    while st["epoch"] < cfg.epochs and not st["stopped_early"]:
+        epoch = st["epoch"]
+        perm = np.asarray(jax.random.permutation(jax.random.fold_in(shuffle_key, epoch),
+                                                 len(train))).astype(np.int32)
+        losses = []
+        for s in tqdm(range(steps), leave=False, desc=f"epoch {epoch + 1}", disable=not progress):
+            params, batch_stats, opt_state, loss = step(
+                params, batch_stats, opt_state,
+                take(d_train, jnp.asarray(perm[s * cfg.batch:(s + 1) * cfg.batch])))
+            losses.append(loss)
+        variables = {"params": params, "batch_stats": batch_stats}
+        pred = predict_all(predict, variables, d_val, cfg.batch, mesh)
+        val_m = regression_metrics(pred, getattr(val, TARGETS[kind]), mean_target)
+        st["epoch"] = epoch + 1
+        st["history"].append({"epoch": epoch + 1, "val": val_m,
+                              "wall_s": time.perf_counter() - t_start,
+                              "train_rmse_points": 100 * float(np.sqrt(np.mean(
+                                  np.asarray(jax.device_get(losses)))))})
+        if st["best_val_rmse"] is None or val_m["rmse_points"] < st["best_val_rmse"]:
+            st.update(best_epoch=epoch + 1, best_val_rmse=val_m["rmse_points"], bad_epochs=0)
+            best = jax.device_get(variables)
+            improved = True
+        else:
+            st["bad_epochs"] += 1
+            improved = False
+        st["stopped_early"] = st["bad_epochs"] >= cfg.patience
+        stem = os.path.join(out_dir, f"epoch_{epoch + 1:04d}")
+        save_checkpoint(stem, {"model": variables, "best": best, "opt_state": opt_state},
+                        dict(base_meta, **st), type_="train_state")
+        if improved:
+            save_best()
+        for _, old in _epoch_ckpts(out_dir)[:-2]:  # keep the last two epoch checkpoints
+            for ext in (".json", ".msgpack"):  # json first: an orphan msgpack is never read
+                if os.path.exists(old + ext):
+                    os.unlink(old + ext)
+        bar.update(1)
+        bar.set_postfix(val_rmse=f"{val_m['rmse_points']:.2f}", rho=f"{val_m['spearman']:.3f}",
+                        best=st["best_epoch"])
+    bar.close()
+    if not st["best_epoch"]:
+        raise ValueError("no epoch was trained (epochs must exceed the resumed epoch)")
+    extra = {"epochs_run": st["epoch"], "stopped_early": st["stopped_early"]}
+    if test is not None:
+        test = _check_samples(test, "test", net_cfg)
+        d_test = _device_data(test, kind, net.use_roi, mesh)
+        best_dev = best if mesh is None else distributed.replicate(best, mesh)
+        pred = predict_all(predict, best_dev, d_test, cfg.batch, mesh)
+        extra["test"] = regression_metrics(pred, getattr(test, TARGETS[kind]), mean_target)
+    save_best(extra)
+    return read_meta(os.path.join(out_dir, "best"))
+
+
+def train_from_dir(data_dir, out_dir, kind: str, cfg: TrainConfig = TrainConfig(),
+                   net_overrides: dict | None = None, **kw) -> dict:
+    """Load the train/val/test splits of a dataset directory and ``fit``; the net's grid shape
+    and voxel come from the dataset manifest, other NetConfig fields from ``net_overrides``;
+    ``kw`` goes to ``fit`` (e.g. ``devices=4`` or ``mesh=``, ``resume``, ``progress``)."""
+    if kind not in TARGETS:
+        raise ValueError(f"kind must be one of {sorted(TARGETS)}, got {kind!r}")
+    manifest = samples_lib.load_manifest(data_dir)
+    over = {k: (tuple(v) if isinstance(v, list) else v) for k, v in (net_overrides or {}).items()}
+    try:
+        net_cfg = NetConfig(**dict(over, grid_shape=tuple(manifest["grid_shape"]),
+                                   voxel=float(manifest["config"]["voxel"])))
+    except TypeError as e:
+        raise ValueError(f"bad NetConfig overrides {sorted(over)}: {e}") from e
+    splits = {k: samples_lib.load_split(data_dir, k) for k in samples_lib.SPLITS}
+    return fit(splits["train"], splits["val"], out_dir, kind, net_cfg, cfg, test=splits["test"],
+               data_checksum=samples_lib.manifest_checksum(data_dir), **kw)
+
+
+__all__ = ["TrainConfig", "fit", "train_from_dir", "regression_metrics", "spearman",
+           "rankdata", "predict_all"]

@@ -1,0 +1,1 @@
+"""Viewpoint search, blocking scores, removal, methods and the episode program."""

@@ -1,0 +1,160 @@
+"""Static settings of the sensing pipeline (paper Alg. 2, §V), one frozen dataclass.
+
+Everything here is static (``pytree_node=False``): a SensingConfig is a jit static argument, and
+changing any field recompiles the episode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from flax import struct
+
+from lgas_jax._src.geometry.camera import CameraConfig
+from lgas_jax._src.planning.gmm import MPCConfig
+from lgas_jax._src.models.predict import check_trunk_dtype
+from lgas_jax._src.sensing.noise import SensorNoise
+from lgas_jax._src.sensing.views import ViewConfig
+from lgas_jax._src.sensing.voxels import GridConfig
+
+# IG and Oracle score each candidate by casting rays / rendering it, hundreds of times more work
+# per candidate than the ScoreNet head: they get a smaller GMM-MPC budget (S + M*B = 96 + 2*48 =
+# 192 candidates per decision instead of 3500) and low-resolution cameras (same field of view).
+CHEAP_MPC = MPCConfig(num_uniform=96, num_components=7, iterations=2, num_samples=48,
+                      num_elites=16)
+IG_CAMERA = CameraConfig(width=32, height=18)
+ORACLE_CAMERA = CameraConfig(width=64, height=36)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+@struct.dataclass
+class SensingConfig:
+    """Settings of one episode (Alg. 2) and of the methods' planners.
+
+    c_max: ROI coverage that ends the episode with success (paper: 0.8);
+    max_views: most planned viewpoints (paper: 8; the overview v0 is not counted, the robot
+    already stands there); max_removals_per_view: most objects removed in one viewpoint's
+    removal phase, i.e. the staging area's capacity: removed objects wait there until the
+    scene is restored after the phase (Alg. 2 line 17). The paper gives no number; we assume
+    a staging area that holds 3 objects, the same bound as the training data's 0-3 removals.
+    None = every object slot (unlimited: then one viewpoint plus removals of everything in
+    view nearly always reaches c_max, and no method can fail);
+    min_block_score: the max-heap's minimum threshold, in metres (eq. 4 sums segment lengths
+    over an object's voxel points; on 2 cm voxels a score below ~1 m freed < 0.2% of the ROI
+    in a calibration on random scenes; the sum scales with 1/voxel^2 if the grid changes);
+    min_visible_points: voxelized points an object needs in
+    the current frame to count as visible (ignores one-pixel slivers);
+    revisit_radius (m), revisit_angle_deg: a candidate viewpoint whose camera lies within
+    revisit_radius of the overview's or of a viewpoint already taken, looking within
+    revisit_angle_deg of its direction, is not a new viewpoint -- the scene is restored after
+    each removal phase, so it would see again what was seen -- and GMM-MPC may not pick it
+    (the paper counts unique viewpoints; a scorer's error must not make the robot return to
+    the same spot). revisit_radius 0 turns this off;
+    integrate_overview: True (default): observe(v^0) of Alg. 2 line 3 also updates the belief,
+    so S^0 holds the overview's depth -- as in the training data (datagen: every situation
+    starts from the belief after v0), so the nets see what they were trained on. False: S^0 =
+    empty set and c = 0 (line 1 read literally; I^0 only goes to the user; at least one
+    viewpoint is planned).
+    grid, cam, views: voxel grid, the robot's camera, viewpoint limits;
+    mpc: GMM-MPC budget of the ScoreNet methods; cheap_mpc, ig_cam, oracle_cam: budget and
+    scoring cameras of IG and Oracle (see CHEAP_MPC); ig_step: IG ray-march step, in voxels;
+    sensor_noise: None (default): perfect depth and masks; a ``SensorNoise``: every frame the
+    episode integrates passes through that sensor model (robot/noise.py; the Oracle's scoring
+    renders stay perfect, it is an upper bound);
+    keep_frames: False (default); True: the episode also returns the depth and segmentation of
+    every image it took (EpisodeRecord.frame_depth / frame_seg, (1 + S, H, W)), which
+    ``record_episode`` stores as they were. A re-render outside the episode's compiled program
+    can differ from them by a float ulp (XLA fuses the renderer with its neighbours there), enough
+    to flip a voxel now and then; a recording to replay step by step keeps the frames. Costs
+    (1 + S) x H x W x 8 bytes per episode.
+    trunk_dtype: "float32" (default) or "bfloat16": the learned scorers' 3D-CNN trunk computes
+    in this dtype (weights cast at each decision; features and head stay float32).
+    """
+
+    c_max: float = struct.field(pytree_node=False, default=0.8)
+    max_views: int = struct.field(pytree_node=False, default=8)
+    max_removals_per_view: int | None = struct.field(pytree_node=False, default=3)
+    min_block_score: float = struct.field(pytree_node=False, default=1.0)
+    min_visible_points: int = struct.field(pytree_node=False, default=3)
+    revisit_radius: float = struct.field(pytree_node=False, default=0.10)
+    revisit_angle_deg: float = struct.field(pytree_node=False, default=15.0)
+    integrate_overview: bool = struct.field(pytree_node=False, default=True)
+    grid: GridConfig = struct.field(pytree_node=False, default_factory=GridConfig)
+    cam: CameraConfig = struct.field(pytree_node=False, default_factory=CameraConfig)
+    views: ViewConfig = struct.field(pytree_node=False, default_factory=ViewConfig)
+    mpc: MPCConfig = struct.field(pytree_node=False, default_factory=MPCConfig)
+    cheap_mpc: MPCConfig = struct.field(pytree_node=False, default=CHEAP_MPC)
+    ig_cam: CameraConfig = struct.field(pytree_node=False, default=IG_CAMERA)
+    oracle_cam: CameraConfig = struct.field(pytree_node=False, default=ORACLE_CAMERA)
+    ig_step: float = struct.field(pytree_node=False, default=0.5)
+    sensor_noise: SensorNoise | None = struct.field(pytree_node=False, default=None)
+    keep_frames: bool = struct.field(pytree_node=False, default=False)
+    trunk_dtype: str = struct.field(pytree_node=False, default="float32")
+
+    def __post_init__(self):
+        if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
+            raise ValueError(f"SensingConfig.c_max must be in (0, 1], got {self.c_max!r}")
+        if not _is_int(self.max_views) or not 1 <= self.max_views <= 64:
+            raise ValueError(f"SensingConfig.max_views must be an integer in [1, 64], got "
+                             f"{self.max_views!r}")
+        r = self.max_removals_per_view
+        if r is not None and (not _is_int(r) or not 0 <= r <= 256):
+            raise ValueError(f"SensingConfig.max_removals_per_view must be None or an integer in "
+                             f"[0, 256], got {r!r}")
+        for name, hi in (("revisit_radius", 1.0), ("revisit_angle_deg", 180.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= hi):
+                raise ValueError(f"SensingConfig.{name} must be in [0, {hi}], got {v!r}")
+        if not (isinstance(self.min_block_score, (int, float))
+                and math.isfinite(self.min_block_score) and self.min_block_score >= 0):
+            raise ValueError(f"SensingConfig.min_block_score must be finite and >= 0, got "
+                             f"{self.min_block_score!r}")
+        if not _is_int(self.min_visible_points) or self.min_visible_points < 1:
+            raise ValueError(f"SensingConfig.min_visible_points must be a positive integer, got "
+                             f"{self.min_visible_points!r}")
+        for name in ("integrate_overview", "keep_frames"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"SensingConfig.{name} must be a bool, got "
+                                 f"{getattr(self, name)!r}")
+        for name, typ in (("grid", GridConfig), ("cam", CameraConfig), ("views", ViewConfig),
+                          ("mpc", MPCConfig), ("cheap_mpc", MPCConfig), ("ig_cam", CameraConfig),
+                          ("oracle_cam", CameraConfig)):
+            if not isinstance(getattr(self, name), typ):
+                raise ValueError(f"SensingConfig.{name} must be a {typ.__name__}, got "
+                                 f"{type(getattr(self, name)).__name__}")
+        if self.sensor_noise is not None and not isinstance(self.sensor_noise, SensorNoise):
+            raise ValueError(f"SensingConfig.sensor_noise must be None or a SensorNoise, got "
+                             f"{type(self.sensor_noise).__name__}")
+        check_trunk_dtype(self.trunk_dtype, "SensingConfig.trunk_dtype")
+        if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
+            raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
+                             f"{self.ig_step!r}")
+
+    def removals_per_view(self, num_slots: int) -> int:
+        """The removal-phase bound for a scene with ``num_slots`` object slots."""
+        r = self.max_removals_per_view
+        return num_slots if r is None else min(int(r), num_slots)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary (for result files)."""
+        m = lambda c: dict(num_uniform=c.num_uniform, num_components=c.num_components,  # noqa
+                           iterations=c.iterations, num_samples=c.num_samples,
+                           num_elites=c.num_elites, init_sigma=c.init_sigma,
+                           min_sigma=c.min_sigma)
+        cam = lambda c: dict(width=c.width, height=c.height, hfov_deg=c.hfov_deg)  # noqa
+        return dict(c_max=self.c_max, max_views=self.max_views,
+                    max_removals_per_view=self.max_removals_per_view,
+                    min_block_score=self.min_block_score,
+                    min_visible_points=self.min_visible_points,
+                    revisit_radius=self.revisit_radius, revisit_angle_deg=self.revisit_angle_deg,
+                    integrate_overview=self.integrate_overview,
+                    voxel=self.grid.voxel, grid_extent=list(self.grid.extent),
+                    cam=cam(self.cam), ig_cam=cam(self.ig_cam), oracle_cam=cam(self.oracle_cam),
+                    mpc=m(self.mpc), cheap_mpc=m(self.cheap_mpc), ig_step=self.ig_step,
+                    reach=self.views.reach, trunk_dtype=self.trunk_dtype,
+                    sensor_noise=None if self.sensor_noise is None
+                    else self.sensor_noise.to_dict())

@@ -1,0 +1,238 @@
+"""One language-guided active-sensing episode (paper §III-F, Alg. 2), as one pure JAX function.
+
+``sensing_episode`` runs Alg. 2 lines 6-19 for ONE scene inside jit: an outer ``while_loop``
+over planned viewpoints, an inner one over the removal phase at each viewpoint. It returns a
+fixed-size ``EpisodeRecord`` (never images); ``jax.vmap`` batches it over scenes (evaluate.py).
+runner.py is the Python edge: the compiled programs and ``run_episode`` (prompt -> ROI,
+§III-B, the jitted core, timing, modelled robot time, the images the user sees).
+
+Choices Alg. 2 leaves open (documented once):
+
+* The overview v0 gives the user I^0 and, with ``SensingConfig.integrate_overview`` (default,
+  as in the nets' training data), its depth enters S^0; the loop runs while c < c_max, so an
+  ROI that v0 already covers is a success with 0 viewpoints. Without it S^0 is empty and c = 0
+  (Alg. 2 line 1 read literally) and at least one viewpoint is planned. v0 is never counted as
+  a viewpoint (the robot starts there).
+* Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
+  ``views.feasible`` on the current belief; when no feasible sample is found the camera goes back
+  to v0 (always reachable). Every iteration counts as one unique viewpoint.
+* Removal phase (lines 9-16): after each observation the per-object frame summary is computed
+  (removal.py); while c < c_max, the policy has a candidate and fewer than
+  ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as
+  ``active = False``, i.e. carried to a staging area outside the shelf, where it neither occludes
+  nor is seen -- and the scene is observed again from the SAME viewpoint.
+* Restoration (line 17): after the phase every removed object is put back (the next plan sees
+  ``scene.active`` again). Voxel labels only rise, so space observed while an object was away
+  stays observed (the coverage of eq. 1 counts it as seen).
+* Success: c >= c_max with at most ``max_views`` planned viewpoints.
+* Sensor model: with ``SensingConfig.sensor_noise`` every integrated frame (I^0 included) goes
+  through ``robot.noise.apply_sensor_noise``, keyed by the episode key and the frame number (so
+  a recording redraws it), and a depth of 0 then reads as invalid, not as free space.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from lgas_jax._src.sensing import render as render_lib
+from lgas_jax._src.planning.gmm import gmm_mpc
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.planning.removal import frame_objects, select_object
+from lgas_jax._src.planning.scorers import Scorer, make_score_fn
+from lgas_jax._src.sensing.noise import apply_sensor_noise, frame_noise_key
+from lgas_jax._src.scene.scene import Scene
+from lgas_jax._src.sensing.views import feasible, initial_viewpoint, search_bounds
+from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate
+
+
+@struct.dataclass
+class EpisodeRecord:
+    """Fixed-size trace of one episode (a batch: leading axis on every array).
+
+    V = max_views, S = V * (1 + removals_per_view) steps, K object slots. A step is one
+    observation: a new viewpoint (step_removed = -1) or a re-observation after removing
+    step_removed. views (V, 6): planned viewpoints; plan_score (V,): the scorer's value of it
+    (-inf: none feasible, the camera went to v0); removals (V,): objects removed at each
+    viewpoint; step_view (S,): viewpoint index of each step (-1 = padding); step_coverage (S,):
+    ROI coverage after the step; step_active (S, K): objects present in the step's image;
+    n_views, n_steps, objects_moved: counts; coverage0: after v0; coverage: final; success;
+    frame_depth (1 + S, H, W) float32, frame_seg (1 + S, H, W) int32: the images the episode
+    integrated (0 = I^0, s + 1 = step s; zeros past n_steps), only with cfg.keep_frames, else
+    None.
+    """
+
+    views: jax.Array
+    plan_score: jax.Array
+    removals: jax.Array
+    step_view: jax.Array
+    step_removed: jax.Array
+    step_coverage: jax.Array
+    step_active: jax.Array
+    n_views: jax.Array
+    n_steps: jax.Array
+    objects_moved: jax.Array
+    coverage0: jax.Array
+    coverage: jax.Array
+    success: jax.Array
+    frame_depth: jax.Array | None = None
+    frame_seg: jax.Array | None = None
+
+
+def _empty_record(num_views: int, num_steps: int, num_slots: int) -> EpisodeRecord:
+    i32 = lambda n: jnp.full((n,), -1, jnp.int32)  # noqa: E731
+    return EpisodeRecord(
+        views=jnp.zeros((num_views, 6), jnp.float32), plan_score=jnp.zeros(num_views),
+        removals=jnp.zeros(num_views, jnp.int32), step_view=i32(num_steps),
+        step_removed=i32(num_steps), step_coverage=jnp.zeros(num_steps),
+        step_active=jnp.zeros((num_steps, num_slots), bool), n_views=jnp.int32(0),
+        n_steps=jnp.int32(0), objects_moved=jnp.int32(0), coverage0=jnp.float32(0),
+        coverage=jnp.float32(0), success=jnp.bool_(False))
+
+
+def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None) -> EpisodeRecord:
+    i = rec.n_steps
+    if rec.frame_depth is not None:  # cfg.keep_frames: image i + 1 is this step's
+        rec = rec.replace(frame_depth=rec.frame_depth.at[i + 1].set(frame.depth),
+                          frame_seg=rec.frame_seg.at[i + 1].set(frame.seg))
+    return rec.replace(step_view=rec.step_view.at[i].set(view_idx),
+                       step_removed=rec.step_removed.at[i].set(removed),
+                       step_coverage=rec.step_coverage.at[i].set(cov),
+                       step_active=rec.step_active.at[i].set(active), n_steps=i + 1)
+
+
+def revisits(views, visited, n_visited, cfg: SensingConfig):
+    """(B,) bool: candidate ``views`` (B, 6) that repeat one of the first ``n_visited`` rows of
+    ``visited`` (V, 6): camera within cfg.revisit_radius and viewing direction within
+    cfg.revisit_angle_deg. Such a view, with the scene restored, sees what that one saw."""
+    if cfg.revisit_radius <= 0:
+        return jnp.zeros(views.shape[:1], bool)
+
+    def unit(d):
+        return d / jnp.maximum(jnp.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+
+    near = jnp.linalg.norm(views[:, None, :3] - visited[None, :, :3], axis=-1) < cfg.revisit_radius
+    cos = (unit(views[:, None, 3:] - views[:, None, :3])
+           * unit(visited[None, :, 3:] - visited[None, :, :3])).sum(-1)
+    same = near & (cos > jnp.cos(jnp.deg2rad(cfg.revisit_angle_deg)))
+    return jnp.any(same & (jnp.arange(visited.shape[0]) < n_visited)[None, :], axis=1)
+
+
+def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Scorer,
+                   cfg: SensingConfig, visited=None, n_visited=0):
+    """One GMM-MPC decision (Alg. 2 line 7 = Alg. 1) for ONE scene and belief.
+
+    The scorer's expensive part runs once (the nets' trunk), then every candidate is scored in
+    batches; the search box is ``views.search_bounds`` and ``views.feasible`` on ``state``
+    filters it. Returns (view (6,), score ()): the best feasible view, or v0 with score -inf
+    when no sampled view is feasible. visited (V, 6), n_visited: viewpoints already taken;
+    candidates that repeat one of them (``revisits``) are infeasible.
+    """
+    mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
+    lower, upper = search_bounds(scene, cfg.views)
+    score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
+
+    def feas(views):
+        ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
+        if visited is None:
+            return ok
+        return ok & ~revisits(views, visited, n_visited, cfg)
+
+    best, _, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
+    ok = jnp.isfinite(scores[0])
+    return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), scores[0]
+
+
+def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
+                    scorer: Scorer, cfg: SensingConfig) -> EpisodeRecord:
+    """Alg. 2 (language-guided active sensing) for ONE scene, pure and jittable.
+
+    key: PRNG key; scene: one Scene (all objects in place); roi_box (2, 3) world lo/hi;
+    roi_mask (X, Y, Z) bool on ``cfg.grid``; variables: the scorer net's variables ({} for
+    IG / Oracle / Random); policy: int32 index into removal.POLICIES (traced, so VB / RB / NB
+    share one compile); scorer, cfg: static. Returns the EpisodeRecord.
+    """
+    k_slots, v_max = scene.num_slots, cfg.max_views
+    r_max = cfg.removals_per_view(k_slots)
+    cam = cfg.cam
+    roi_box = jnp.asarray(roi_box, jnp.float32)
+    v0 = initial_viewpoint(scene, cfg.views)
+    state = init_grid(scene, cfg.grid)
+    episode_key = key
+
+    def shot(sc, view, frame):
+        """Image number ``frame`` of the episode (0 = I^0), through cfg.sensor_noise if set
+        (its key depends on the episode key and the frame only: recordings redraw it)."""
+        r = render_lib.render_jit(sc, view, cam)
+        if cfg.sensor_noise is None:
+            return r
+        return apply_sensor_noise(frame_noise_key(episode_key, frame), r, cfg.sensor_noise)
+
+    # a real sensor's 0 is "invalid", the perfect renderer's "no return within range"
+    zero_free = cfg.sensor_noise is None
+    overview = shot(scene, v0, 0) if cfg.integrate_overview or cfg.keep_frames else None
+    if cfg.integrate_overview:  # Alg. 2 line 3: observe(v^0)
+        state = integrate(state, overview.depth, v0, cam, zero_free)
+    cov0 = coverage(state, roi_mask)
+
+    def look(state, active, view, frame):
+        """observe(v) of Alg. 2: image with the present objects, belief update, coverage."""
+        r = shot(scene.with_active(active), view, frame)
+        state = integrate(state, r.depth, view, cam, zero_free)
+        info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
+        return state, coverage(state, roi_mask), info, r
+
+    def choose(key, info, active):
+        return select_object(key, info, active, policy, cfg.min_block_score,
+                             cfg.min_visible_points)
+
+    def view_cond(c):
+        _, _, cov, rec = c
+        return (rec.n_views < v_max) & (cov < cfg.c_max)
+
+    def view_body(c):
+        key, state, cov, rec = c
+        key, k_plan, k_rm = jax.random.split(key, 3)
+        # Alg. 2 line 7: GMM-MPC on the current belief, the scene restored
+        # the overview and every viewpoint taken so far are excluded (see revisits)
+        visited = jnp.concatenate([v0[None], rec.views])
+        view, score = plan_viewpoint(k_plan, scene, state, roi_mask, variables, scorer=scorer,
+                                     cfg=cfg, visited=visited, n_visited=rec.n_views + 1)
+        vi = rec.n_views
+        rec = rec.replace(views=rec.views.at[vi].set(view),
+                          plan_score=rec.plan_score.at[vi].set(score))
+
+        # One loop for line 8 and the removal phase (lines 9-16), so the program holds one
+        # copy of the renderer and the frame summary: pass i = 0 observes v with every object
+        # in place, pass i >= 1 first takes out the object chosen after pass i - 1.
+        def rm_cond(d):
+            _, cov, _, _, found, i, _ = d
+            return (i == 0) | ((cov < cfg.c_max) & found & (i <= r_max))  # line 10
+
+        def rm_body(d):
+            state, _, active, slot, _, i, rec = d
+            removed = jnp.where(i > 0, slot, -1)
+            # lines 12-13: pop, carry to the staging area
+            active = jnp.where(i > 0, active.at[slot].set(False), active)
+            state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # lines 8, 14
+            rec = _log(rec, vi, removed, cov, active, r)
+            slot, found = choose(jax.random.fold_in(k_rm, i), info, active)  # lines 9, 15
+            return state, cov, active, slot, found, i + 1, rec
+
+        state, cov, _, _, _, passes, rec = jax.lax.while_loop(
+            rm_cond, rm_body, (state, cov, scene.active, jnp.int32(0), jnp.bool_(False),
+                               jnp.int32(0), rec))
+        n_rm = passes - 1
+        # line 17: restoration -- the next iteration plans and looks with scene.active again
+        rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,
+                          objects_moved=rec.objects_moved + n_rm)
+        return key, state, cov, rec
+
+    rec = _empty_record(v_max, v_max * (1 + r_max), k_slots)
+    if cfg.keep_frames:
+        hw = (1 + v_max * (1 + r_max), cam.height, cam.width)
+        rec = rec.replace(frame_depth=jnp.zeros(hw, jnp.float32).at[0].set(overview.depth),
+                          frame_seg=jnp.zeros(hw, jnp.int32).at[0].set(overview.seg))
+    _, _, cov, rec = jax.lax.while_loop(view_cond, view_body, (key, state, cov0, rec))
+    return rec.replace(coverage0=cov0, coverage=cov, success=cov >= cfg.c_max)

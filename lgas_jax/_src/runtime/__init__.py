@@ -1,0 +1,1 @@
+"""Files and devices: atomic writes, checksums, device meshes."""

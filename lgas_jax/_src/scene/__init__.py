@@ -1,0 +1,1 @@
+"""The shelf, its objects, MJCF export and physics."""

@@ -1,0 +1,1 @@
+"""Rendering, voxel belief, viewpoints, sensor noise."""

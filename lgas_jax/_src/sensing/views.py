@@ -1,0 +1,113 @@
+"""Viewpoints: the initial overview (Alg. 2, line 2), the search box and feasibility.
+
+A viewpoint is 6 numbers: camera position p then look-at point f, world frame (DESIGN §3).
+Feasible: p in front of the shelf opening or in observed free space inside the shelf (with a
+voxel of clearance), f inside the interior, p within arm reach, and f not too close to p.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from lgas_jax._src.sensing.voxels import FREE, VoxelState
+
+
+@struct.dataclass
+class ViewConfig:
+    """Static limits of the viewpoint search.
+
+    reach: arm-reach radius (m) around reach_origin (the shoulder of a Franka-like arm,
+    0.333 m above the base); standoff: how far in front of the opening the camera may go (m);
+    min_range: least distance from camera to look-at point (m); overview_distance: how far in
+    front of the opening the initial viewpoint stands (m).
+    """
+
+    reach: float = struct.field(pytree_node=False, default=0.85)
+    reach_origin: tuple = struct.field(pytree_node=False, default=(0.0, 0.0, 0.333))
+    standoff: float = struct.field(pytree_node=False, default=0.45)
+    min_range: float = struct.field(pytree_node=False, default=0.10)
+    overview_distance: float = struct.field(pytree_node=False, default=0.30)
+
+    def __post_init__(self):
+        for name in ("reach", "standoff", "min_range", "overview_distance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"ViewConfig.{name} must be a positive length, got {v!r}")
+        if len(self.reach_origin) != 3 or not all(math.isfinite(v) for v in self.reach_origin):
+            raise ValueError(f"ViewConfig.reach_origin must be 3 finite numbers, got "
+                             f"{self.reach_origin!r}")
+
+
+def initial_viewpoint(scene, cfg: ViewConfig | None = None):
+    """v0 (6,): from in front of the opening, a little above mid-height, at the interior centre."""
+    cfg = ViewConfig() if cfg is None else cfg
+    lo, hi = scene.shelf_lo, scene.shelf_hi
+    centre = (lo + hi) / 2
+    p = jnp.stack([lo[..., 0] - cfg.overview_distance, centre[..., 1],
+                   centre[..., 2] + 0.25 * (hi[..., 2] - lo[..., 2])], -1)
+    return jnp.concatenate([p, centre], -1)
+
+
+def search_bounds(scene, cfg: ViewConfig | None = None):
+    """Box (lower (6,), upper (6,)) that holds every feasible viewpoint of ``scene``."""
+    cfg = ViewConfig() if cfg is None else cfg
+    lo, hi = scene.shelf_lo, scene.shelf_hi
+    p_lo = jnp.stack([lo[0] - cfg.standoff, lo[1], lo[2]])
+    return jnp.concatenate([p_lo, lo]), jnp.concatenate([hi, hi])
+
+
+def feasible(views, scene, state: VoxelState, cfg: ViewConfig | None = None):
+    """(B, 6) viewpoints -> (B,) bool, see the module doc for the rule."""
+    cfg = ViewConfig() if cfg is None else cfg
+    p, f = views[..., :3], views[..., 3:]
+    lo, hi = scene.shelf_lo, scene.shelf_hi
+    in_yz = jnp.all((p[..., 1:] >= lo[1:]) & (p[..., 1:] <= hi[1:]), -1)
+    in_front = in_yz & (p[..., 0] <= lo[0]) & (p[..., 0] >= lo[0] - cfg.standoff)
+    inside = _in_free_space(p, state)
+    f_in = jnp.all((f > lo) & (f < hi), -1)
+    reach = jnp.linalg.norm(p - jnp.asarray(cfg.reach_origin), axis=-1) <= cfg.reach
+    far_enough = jnp.linalg.norm(f - p, axis=-1) >= cfg.min_range
+    return (in_front | inside) & f_in & reach & far_enough
+
+
+def _in_free_space(p, state: VoxelState):
+    """Camera centre in an observed-free voxel whose 26 neighbours are free too."""
+    labels = state.labels
+    idx = jnp.floor((p - state.origin) / state.voxel).astype(jnp.int32)
+    shape = jnp.asarray(labels.shape)
+    ok = jnp.ones(p.shape[:-1], bool)
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                q = idx + jnp.asarray([dx, dy, dz])
+                inb = jnp.all((q >= 0) & (q < shape), -1)
+                qc = jnp.clip(q, 0, shape - 1)
+                ok = ok & inb & (labels[qc[..., 0], qc[..., 1], qc[..., 2]] == FREE)
+    return ok
+
+
+@functools.partial(jax.jit, static_argnames=("n", "cfg", "oversample"))
+def sample_feasible_views(key, scene, state: VoxelState, n: int, cfg: ViewConfig | None = None,
+                          oversample: int = 8):
+    """Draw ``n`` feasible viewpoints: -> (views (n, 6), ok (n,) bool).
+
+    Half the candidates put the camera in front of the opening, half anywhere in the search
+    box (so cameras inside observed free space come up once there is some). The first ``n``
+    feasible candidates are returned; ``ok`` is False where fewer were found.
+    """
+    cfg = ViewConfig() if cfg is None else cfg
+    lower, upper = search_bounds(scene, cfg)
+    m = n * oversample
+    k1, k2 = jax.random.split(key)
+    u = jax.random.uniform(k1, (m, 6))
+    v = lower + u * (upper - lower)
+    front_x = scene.shelf_lo[0] - u[:, 0] * cfg.standoff
+    v = v.at[:, 0].set(jnp.where(jax.random.bernoulli(k2, 0.5, (m,)), front_x, v[:, 0]))
+    ok = feasible(v, scene, state, cfg)
+    order = jnp.argsort(~ok, stable=True)[:n]
+    return v[order], ok[order]

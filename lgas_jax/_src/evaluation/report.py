@@ -16,10 +16,12 @@ from lgas_jax._src.runtime import fileio
 from lgas_jax._src.planning.methods import PAPER_TABLE
 
 EPISODE_FIELDS = ("method", "scene", "prompt", "anchor", "direction", "prompt_ok", "density",
-                  "success", "objects_moved", "viewpoints", "coverage0", "final_coverage",
-                  "planning_s", "robot_s", "total_s", "robot_move_s", "robot_pick_place_s",
-                  "robot_restore_s", "robot_capture_s", "removed")
+                  "success", "objects_moved", "distinct_objects_moved", "viewpoints",
+                  "coverage0", "final_coverage", "planning_s", "robot_s", "total_s",
+                  "robot_move_s", "robot_pick_place_s", "robot_restore_s", "robot_capture_s",
+                  "removed")
 TABLE_FIELDS = ("method", "episodes", "sr_percent", "objects_moved_mean", "objects_moved_std",
+                "distinct_objects_moved_mean", "distinct_objects_moved_std",
                 "viewpoints_mean", "viewpoints_std", "planning_s_mean", "planning_s_std",
                 "robot_s_mean", "robot_s_std", "total_s_mean", "total_s_std",
                 "final_coverage_mean", "paper_sr_percent", "paper_objects_moved",
@@ -33,7 +35,9 @@ def episode_row(res, task) -> dict:
     return dict(method=res.method, scene=task.index, prompt=task.prompt, anchor=task.anchor,
                 direction=task.direction, prompt_ok=bool(task.prompt_ok),
                 density=float(task.density), success=bool(res.success),
-                objects_moved=int(res.objects_moved), viewpoints=int(res.unique_viewpoints),
+                objects_moved=int(res.objects_moved),
+                distinct_objects_moved=int(res.distinct_objects_moved),
+                viewpoints=int(res.unique_viewpoints),
                 coverage0=float(res.coverage0), final_coverage=float(res.final_coverage),
                 planning_s=float(plan), robot_s=float(res.robot_seconds),
                 total_s=float(plan + res.robot_seconds), robot_move_s=rb["move"],
@@ -52,7 +56,9 @@ def summarize(method: str, episodes: list) -> dict:
     row = dict(method=method, episodes=len(episodes),
                sr_percent=100.0 * float(np.mean([e["success"] for e in episodes]))
                if episodes else float("nan"))
-    for name, col in (("objects_moved", "objects_moved"), ("viewpoints", "viewpoints"),
+    for name, col in (("objects_moved", "objects_moved"),
+                      ("distinct_objects_moved", "distinct_objects_moved"),
+                      ("viewpoints", "viewpoints"),
                       ("planning_s", "planning_s"), ("robot_s", "robot_s"),
                       ("total_s", "total_s")):
         row[name + "_mean"], row[name + "_std"] = _ms([e[col] for e in episodes])
@@ -75,20 +81,23 @@ def markdown_table(res) -> str:
     lines = [f"Table I -- {s['n_scenes']} scenes, timing: {s['timing']}, device: {s['device']}"
              + (f"; UNTRAINED nets: {', '.join(s['untrained_nets'])} (learned rows are not "
                 "meaningful)" if s.get("untrained_nets") else ""), "",
-             "| Method | SR (%) | # Obj-moved | # Viewpoints | Planning (s) | Robot, modelled (s) "
-             "| Total (s) | Paper SR (%) | Paper # Obj-moved | Paper # Viewpoints | "
-             "Paper time (s) |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| Method | SR (%) | # Obj-moved | # Distinct obj. | # Viewpoints | Planning (s) "
+             "| Robot, modelled (s) | Total (s) | Paper SR (%) | Paper # Obj-moved "
+             "| Paper # Viewpoints | Paper time (s) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res.rows:
         paper = [str(r[k]) if r[k] is not None else "--" for k in
                  ("paper_sr_percent", "paper_objects_moved", "paper_viewpoints", "paper_time_s")]
         lines.append(f"| {r['method']} | {r['sr_percent']:.0f} | {_pm(r, 'objects_moved')} | "
-                     f"{_pm(r, 'viewpoints')} | {_pm(r, 'planning_s')} | "
+                     f"{_pm(r, 'distinct_objects_moved')} | {_pm(r, 'viewpoints')} | "
+                     f"{_pm(r, 'planning_s')} | "
                      f"{_pm(r, 'robot_s', 1)} | {_pm(r, 'total_s', 1)} | " + " | ".join(paper)
                      + " |")
     lines += ["", f"Prompts whose parse grounded elsewhere (generated ROI used): "
               f"{s['prompt_mismatch']} of {s['n_scenes']}.",
-              "Means ± population std over all episodes (failures included). Planning = prompt "
+              "Means ± population std over all episodes (failures included). # Obj-moved counts "
+              "removals (an object removed at two viewpoints twice), # Distinct obj. the "
+              "different objects removed. Planning = prompt "
               "parsing + the jitted episode, compile excluded"
               + (" (batched: chunk wall time / scenes in the chunk)" if s["timing"] == "batched"
                  else "") + "; robot time modelled (robot_time.py)."]

@@ -24,11 +24,13 @@ class EpisodeResult:
     """One episode as the user sees it (DESIGN §2). Steps as in EpisodeRecord, n = n_steps.
 
     success: coverage >= c_max within max_views viewpoints; objects_moved: removals (each also
-    restored); unique_viewpoints: planned viewpoints (v0 excluded); coverage0: after v0;
-    coverage (n,): ROI coverage after each step; views (n_views, 6); step_view (n,): viewpoint
-    index of each step; removed (n,): slot removed just before the step's image (-1: the step
-    is a new viewpoint); removed_per_view: slots removed at each viewpoint, in order;
-    images: [I^0, I^1, ..., I^n] rgb (H, W, 3) uint8, or [] when not rendered;
+    restored; an object removed at two viewpoints counts twice); distinct_objects_moved: how
+    many different objects were removed at least once; unique_viewpoints: planned viewpoints
+    (v0 excluded); coverage0: after v0; coverage (n,): ROI coverage after each step; views
+    (n_views, 6); step_view (n,): viewpoint index of each step; removed (n,): slot removed just
+    before the step's image (-1: the step is a new viewpoint); removed_per_view: slots removed
+    at each viewpoint, in order; images: [I^0, I^1, ..., I^n] rgb (H, W, 3) uint8, or [] when
+    not rendered;
     planning_seconds: wall time of the jitted core (compile excluded, in compile_seconds, 0 when
     cached); parse_seconds: prompt parsing and grounding; robot_seconds: modelled (robot_time.py),
     robot_breakdown: its parts; roi: the Roi; command: the parsed Command (None if an Roi was
@@ -39,6 +41,7 @@ class EpisodeResult:
     prompt: str
     success: bool
     objects_moved: int
+    distinct_objects_moved: int
     unique_viewpoints: int
     coverage0: float
     final_coverage: float
@@ -75,7 +78,8 @@ def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
     rt = robot_seconds(v0, views, removals, robot)
     return EpisodeResult(
         method=method, prompt=prompt, success=bool(rec.success),
-        objects_moved=int(rec.objects_moved), unique_viewpoints=nv,
+        objects_moved=int(rec.objects_moved),
+        distinct_objects_moved=int(np.unique(removed[removed >= 0]).size), unique_viewpoints=nv,
         coverage0=float(rec.coverage0), final_coverage=float(rec.coverage),
         coverage=rec.step_coverage[:ns].copy(), views=views.copy(), v0=np.asarray(v0),
         step_view=step_view.copy(), removed=removed.copy(), removed_per_view=per_view,

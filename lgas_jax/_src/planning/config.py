@@ -54,6 +54,14 @@ class SensingConfig:
     each removal phase, so it would see again what was seen -- and GMM-MPC may not pick it
     (the paper counts unique viewpoints; a scorer's error must not make the robot return to
     the same spot). revisit_radius 0 turns this off;
+    min_removal_gain, near_view_radius (m), near_view_angle_deg: an object whose latest removal
+    gained less than min_removal_gain ROI coverage (a fraction: 0.005 = 0.5 coverage points) is
+    not removed at a later viewpoint whose camera lies within near_view_radius of that removal's
+    and looks within near_view_angle_deg of its direction: the blocking score (eq. 4) does not
+    know what is already observed, so without this rule VB picks the same blockers from every
+    nearby viewpoint again, for nothing. 0.35 m and 45 deg: the viewpoints of one shelf side
+    (its interior is about 1.1 m wide) whose sight lines mostly cross the same ROI part.
+    min_removal_gain 0 turns this off (the literal Alg. 2);
     integrate_overview: True (default): observe(v^0) of Alg. 2 line 3 also updates the belief,
     so S^0 holds the overview's depth -- as in the training data (datagen: every situation
     starts from the belief after v0), so the nets see what they were trained on. False: S^0 =
@@ -82,6 +90,9 @@ class SensingConfig:
     min_visible_points: int = struct.field(pytree_node=False, default=3)
     revisit_radius: float = struct.field(pytree_node=False, default=0.10)
     revisit_angle_deg: float = struct.field(pytree_node=False, default=15.0)
+    min_removal_gain: float = struct.field(pytree_node=False, default=0.005)
+    near_view_radius: float = struct.field(pytree_node=False, default=0.35)
+    near_view_angle_deg: float = struct.field(pytree_node=False, default=45.0)
     integrate_overview: bool = struct.field(pytree_node=False, default=True)
     grid: GridConfig = struct.field(pytree_node=False, default_factory=GridConfig)
     cam: CameraConfig = struct.field(pytree_node=False, default_factory=CameraConfig)
@@ -105,7 +116,9 @@ class SensingConfig:
         if r is not None and (not _is_int(r) or not 0 <= r <= 256):
             raise ValueError(f"SensingConfig.max_removals_per_view must be None or an integer in "
                              f"[0, 256], got {r!r}")
-        for name, hi in (("revisit_radius", 1.0), ("revisit_angle_deg", 180.0)):
+        for name, hi in (("revisit_radius", 1.0), ("revisit_angle_deg", 180.0),
+                         ("min_removal_gain", 1.0), ("near_view_radius", 2.0),
+                         ("near_view_angle_deg", 180.0)):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= hi):
                 raise ValueError(f"SensingConfig.{name} must be in [0, {hi}], got {v!r}")
@@ -151,6 +164,9 @@ class SensingConfig:
                     min_block_score=self.min_block_score,
                     min_visible_points=self.min_visible_points,
                     revisit_radius=self.revisit_radius, revisit_angle_deg=self.revisit_angle_deg,
+                    min_removal_gain=self.min_removal_gain,
+                    near_view_radius=self.near_view_radius,
+                    near_view_angle_deg=self.near_view_angle_deg,
                     integrate_overview=self.integrate_overview,
                     voxel=self.grid.voxel, grid_extent=list(self.grid.extent),
                     cam=cam(self.cam), ig_cam=cam(self.ig_cam), oracle_cam=cam(self.oracle_cam),

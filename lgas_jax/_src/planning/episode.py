@@ -21,6 +21,10 @@ Choices Alg. 2 leaves open (documented once):
   ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as
   ``active = False``, i.e. carried to a staging area outside the shelf, where it neither occludes
   nor is seen -- and the scene is observed again from the SAME viewpoint.
+* Futile removals: an object whose latest removal, from a viewpoint near the current one, gained
+  less than ``SensingConfig.min_removal_gain`` coverage is no candidate there
+  (``futile_removals``): eq. (4) ignores what is already observed, and a blocker whose far side
+  was seen from close by blocks nothing new. Alg. 2 has no such rule (min_removal_gain = 0).
 * Restoration (line 17): after the phase every removed object is put back (the next plan sees
   ``scene.active`` again). Voxel labels only rise, so space observed while an object was away
   stays observed (the coverage of eq. 1 counts it as seen).
@@ -102,21 +106,34 @@ def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None) -> Epis
                        step_active=rec.step_active.at[i].set(active), n_steps=i + 1)
 
 
+def near_views(views, others, radius: float, angle_deg: float):
+    """(B, V) bool: view b (of ``views`` (B, 6)) has its camera within ``radius`` (m) of view
+    v's (of ``others`` (V, 6)) and looks within ``angle_deg`` of its direction."""
+    def unit(d):
+        return d / jnp.maximum(jnp.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+
+    near = jnp.linalg.norm(views[:, None, :3] - others[None, :, :3], axis=-1) < radius
+    cos = (unit(views[:, None, 3:] - views[:, None, :3])
+           * unit(others[None, :, 3:] - others[None, :, :3])).sum(-1)
+    return near & (cos > jnp.cos(jnp.deg2rad(angle_deg)))
+
+
 def revisits(views, visited, n_visited, cfg: SensingConfig):
     """(B,) bool: candidate ``views`` (B, 6) that repeat one of the first ``n_visited`` rows of
     ``visited`` (V, 6): camera within cfg.revisit_radius and viewing direction within
     cfg.revisit_angle_deg. Such a view, with the scene restored, sees what that one saw."""
     if cfg.revisit_radius <= 0:
         return jnp.zeros(views.shape[:1], bool)
-
-    def unit(d):
-        return d / jnp.maximum(jnp.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
-
-    near = jnp.linalg.norm(views[:, None, :3] - visited[None, :, :3], axis=-1) < cfg.revisit_radius
-    cos = (unit(views[:, None, 3:] - views[:, None, :3])
-           * unit(visited[None, :, 3:] - visited[None, :, :3])).sum(-1)
-    same = near & (cos > jnp.cos(jnp.deg2rad(cfg.revisit_angle_deg)))
+    same = near_views(views, visited, cfg.revisit_radius, cfg.revisit_angle_deg)
     return jnp.any(same & (jnp.arange(visited.shape[0]) < n_visited)[None, :], axis=1)
+
+
+def futile_removals(view, last_view, last_gain, cfg: SensingConfig):
+    """(K,) bool: objects not to remove at ``view`` (6,): their latest removal, from
+    ``last_view`` (K, 6) near this one (cfg.near_view_radius / near_view_angle_deg), gained
+    ``last_gain`` (K,) < cfg.min_removal_gain coverage (inf: never removed). See SensingConfig."""
+    near = near_views(view[None], last_view, cfg.near_view_radius, cfg.near_view_angle_deg)[0]
+    return (last_gain < cfg.min_removal_gain) & near
 
 
 def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Scorer,
@@ -188,11 +205,13 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
                              cfg.min_visible_points)
 
     def view_cond(c):
-        _, _, cov, rec = c
+        _, _, cov, rec, _ = c
         return (rec.n_views < v_max) & (cov < cfg.c_max)
 
     def view_body(c):
-        key, state, cov, rec = c
+        # last_view (K, 6), last_gain (K,): each object's latest removal, where and what it
+        # gained (inf: never removed), for the futile-removal rule
+        key, state, cov, rec, (last_view, last_gain) = c
         key, k_plan, k_rm = jax.random.split(key, 3)
         # Alg. 2 line 7: GMM-MPC on the current belief, the scene restored
         # the overview and every viewpoint taken so far are excluded (see revisits)
@@ -203,36 +222,45 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         rec = rec.replace(views=rec.views.at[vi].set(view),
                           plan_score=rec.plan_score.at[vi].set(score))
 
+        # objects whose removal from a nearby viewpoint gained nothing stay (futile_removals)
+        keep = futile_removals(view, last_view, last_gain, cfg)
+
         # One loop for line 8 and the removal phase (lines 9-16), so the program holds one
         # copy of the renderer and the frame summary: pass i = 0 observes v with every object
         # in place, pass i >= 1 first takes out the object chosen after pass i - 1.
         def rm_cond(d):
-            _, cov, _, _, found, i, _ = d
+            _, cov, _, _, found, i, _, _ = d
             return (i == 0) | ((cov < cfg.c_max) & found & (i <= r_max))  # line 10
 
         def rm_body(d):
-            state, _, active, slot, _, i, rec = d
+            state, cov_before, active, slot, _, i, rec, (last_view, last_gain) = d
             removed = jnp.where(i > 0, slot, -1)
             # lines 12-13: pop, carry to the staging area
             active = jnp.where(i > 0, active.at[slot].set(False), active)
             state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # lines 8, 14
             rec = _log(rec, vi, removed, cov, active, r)
-            slot, found = choose(jax.random.fold_in(k_rm, i), info, active)  # lines 9, 15
-            return state, cov, active, slot, found, i + 1, rec
+            at = jnp.where(i > 0, slot, k_slots)  # out of range: the update is dropped
+            last = (last_view.at[at].set(view, mode="drop"),
+                    last_gain.at[at].set(cov - cov_before, mode="drop"))
+            slot, found = choose(jax.random.fold_in(k_rm, i), info,
+                                 active & ~keep)  # lines 9, 15
+            return state, cov, active, slot, found, i + 1, rec, last
 
-        state, cov, _, _, _, passes, rec = jax.lax.while_loop(
+        state, cov, _, _, _, passes, rec, last = jax.lax.while_loop(
             rm_cond, rm_body, (state, cov, scene.active, jnp.int32(0), jnp.bool_(False),
-                               jnp.int32(0), rec))
+                               jnp.int32(0), rec, (last_view, last_gain)))
         n_rm = passes - 1
         # line 17: restoration -- the next iteration plans and looks with scene.active again
         rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,
                           objects_moved=rec.objects_moved + n_rm)
-        return key, state, cov, rec
+        return key, state, cov, rec, last
 
     rec = _empty_record(v_max, v_max * (1 + r_max), k_slots)
     if cfg.keep_frames:
         hw = (1 + v_max * (1 + r_max), cam.height, cam.width)
         rec = rec.replace(frame_depth=jnp.zeros(hw, jnp.float32).at[0].set(overview.depth),
                           frame_seg=jnp.zeros(hw, jnp.int32).at[0].set(overview.seg))
-    _, _, cov, rec = jax.lax.while_loop(view_cond, view_body, (key, state, cov0, rec))
+    memo = (jnp.zeros((k_slots, 6), jnp.float32), jnp.full((k_slots,), jnp.inf, jnp.float32))
+    _, _, cov, rec, _ = jax.lax.while_loop(view_cond, view_body,
+                                           (key, state, cov0, rec, memo))
     return rec.replace(coverage0=cov0, coverage=cov, success=cov >= cfg.c_max)

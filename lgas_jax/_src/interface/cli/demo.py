@@ -76,6 +76,18 @@ def _vec(v) -> str:
     return "(" + ", ".join(f"{x:.2f}" for x in np.asarray(v, np.float64)) + ")"
 
 
+DEMO_FILES = ("overview.png", "images.png", "coverage.png", "scene3d.png", "summary.json")
+
+
+def _previous_run(out: str) -> str:
+    """The files of an earlier demo in ``out``, in words ("" if none): this run replaces them."""
+    old = [n for n in DEMO_FILES if os.path.exists(os.path.join(out, n))]
+    images = len(glob.glob(os.path.join(out, "images", "I[0-9][0-9].png")))
+    if images:
+        old.append(f"{images} step image(s) in images/")
+    return ", ".join(old)
+
+
 def _say(text: str) -> None:
     print(text, flush=True)  # flushed: the demo is watched live, also through a pipe
 
@@ -126,9 +138,12 @@ def run(args) -> int:
     roi, cmd = ground_prompt(prompt, scene, cfg.grid)
     parse_s = time.perf_counter() - t0
     out = args.out
+    previous = _previous_run(out)
     os.makedirs(os.path.join(out, "images"), exist_ok=True)
     for old in glob.glob(os.path.join(out, "images", "I[0-9][0-9].png")):
         os.unlink(old)  # a previous, longer run's images must not pass for this run's
+    if previous:
+        _say(f"overwriting the earlier demo in {out} ({previous}); --out DIR writes elsewhere")
     lo, hi = np.asarray(scene.shelf_lo), np.asarray(scene.shelf_hi)
     active = np.flatnonzero(np.asarray(scene.active))
     labels = plots.object_labels(scene)
@@ -176,7 +191,10 @@ def run(args) -> int:
         what = (f"viewpoint v{vi + 1} at {_vec(view[:3])} looking at {_vec(view[3:])}"
                 if removed < 0 else f"v{vi + 1} again after removing obj_{removed} "
                 f"({labels.get(removed, '?')})")
-        _say(f"  I{s + 1:<2d} {what}: coverage {100 * float(res.coverage[s]):5.1f}%  -> {name}")
+        before = res.coverage0 if s == 0 else float(res.coverage[s - 1])
+        gain = 100 * (float(res.coverage[s]) - before)
+        _say(f"  I{s + 1:<2d} {what}: coverage {100 * float(res.coverage[s]):5.1f}% "
+             f"(+{gain:.1f})  -> {name}")
         steps.append(dict(image=name, viewpoint=vi + 1, view=view.tolist(),
                           removed=None if removed < 0 else removed,
                           removed_label=None if removed < 0 else labels.get(removed),
@@ -184,8 +202,8 @@ def run(args) -> int:
     verdict = "SUCCESS" if res.success else "FAILED"
     _say(f"{verdict}: {100 * res.final_coverage:.1f}% of the ROI observed (c_max "
          f"{100 * cfg.c_max:.0f}%) with {res.unique_viewpoints} viewpoint(s) and "
-         f"{res.objects_moved} object(s) moved and put back; modelled robot time "
-         f"{res.robot_seconds:.1f} s")
+         f"{res.objects_moved} removal(s) of {res.distinct_objects_moved} distinct object(s), "
+         f"each put back; modelled robot time {res.robot_seconds:.1f} s")
 
     files.update(images_sheet="images.png", coverage_plot="coverage.png",
                  scene_figure="scene3d.png", summary="summary.json")
@@ -205,6 +223,7 @@ def run(args) -> int:
         success=bool(res.success), coverage0=float(res.coverage0),
         final_coverage=float(res.final_coverage), c_max=cfg.c_max,
         unique_viewpoints=int(res.unique_viewpoints), objects_moved=int(res.objects_moved),
+        distinct_objects_moved=int(res.distinct_objects_moved),
         removed_per_viewpoint=[[dict(slot=k, label=labels.get(k)) for k in v]
                                for v in res.removed_per_view],
         v0=v0.tolist(), steps=steps,

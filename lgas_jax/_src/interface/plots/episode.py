@@ -159,7 +159,8 @@ def episode_figures(scene, result, cam=None, images=None, c_max: float = 0.8) ->
     verdict = "success" if result.success else "failed"
     title = (f'"{result.prompt}" ' if result.prompt else "") + (
         f"({result.method}): {verdict}, {100 * result.final_coverage:.0f}% ROI coverage, "
-        f"{result.unique_viewpoints} viewpoint(s), {result.objects_moved} removed")
+        f"{result.unique_viewpoints} viewpoint(s), {result.objects_moved} removal(s) of "
+        f"{result.distinct_objects_moved} object(s)")
     views = [np.asarray(result.v0)] + [np.asarray(result.views[v]) for v in result.step_view]
     out = {}
     if len(images):

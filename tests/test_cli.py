@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -45,11 +46,19 @@ def test_render_writes_the_overview(tmp_path):
     info = json.loads((out / "overview.json").read_text())
     assert "purple pringles can" in p.stdout
     assert len(info["visible"]) >= 5
+    # the viewpoint reads as rounded metres, not a float32 repr
+    assert re.search(r"camera \(-?\d+\.\d\d, -?\d+\.\d\d, -?\d+\.\d\d\) m looking at \(",
+                     p.stdout), p.stdout
+    assert not re.search(r"\d\.\d{5,}", p.stdout), p.stdout
+    assert len(info["view"]) == 6 and all(round(x, 4) == x for x in info["view"])
 
 
 def test_demo_end_to_end(tmp_path):
     """`lgas demo` on the embedded scene with the shipped weights: what it prints and writes."""
     out = tmp_path / "demo"
+    (out / "images").mkdir(parents=True)  # an earlier, longer demo's leftovers
+    (out / "summary.json").write_text("{}")
+    (out / "images" / "I42.png").write_bytes(b"")
     t0 = time.perf_counter()
     p = _lgas("demo", "--out", str(out))
     wall = time.perf_counter() - t0
@@ -83,6 +92,12 @@ def test_demo_end_to_end(tmp_path):
         _png(out / s["files"][name])
     _png(out / "overview.png", (180, 320))
     assert ("SUCCESS" if s["success"] else "FAILED") in p.stdout
+    assert f"overwriting the earlier demo in {out} (summary.json, 1 step image(s)" in p.stdout
+    assert not (out / "images" / "I42.png").exists()
+    assert s["distinct_objects_moved"] <= s["objects_moved"]
+    assert (s["distinct_objects_moved"] > 0) == (s["objects_moved"] > 0)
+    assert (f"{s['objects_moved']} removal(s) of {s['distinct_objects_moved']} distinct "
+            "object(s)") in p.stdout
 
 
 def test_bad_prompt_exits_2_with_one_line(tmp_path):

@@ -232,3 +232,79 @@ def test_precompile_lowers_longest_compile_first(monkeypatch):
     assert lowered == ["oracle", "roi", "random", "ig", "scene"]
     assert seconds[3] == 0.0 and all(s > 0 for i, s in enumerate(seconds) if i != 3)
     assert sorted(runner._COMPILED.values()) == sorted(f"exe-{k}" for k in set(kinds))
+
+
+def test_precompile_progress_names_programs(monkeypatch):
+    """The compile bar counts each distinct program once, as it finishes, and its postfix names
+    the program being traced and those compiling, by the methods that share them."""
+    import collections
+    import threading
+
+    from lgas_jax._src.evaluation import runner
+
+    fake = collections.namedtuple("fake", "kind")
+    gate = threading.Event()
+
+    class Lowered:
+        def __init__(self, kind):
+            self.kind = kind
+
+        def compile(self, compiler_options=None):
+            gate.wait(5)  # every compile still runs while the bar is read below
+            return f"exe-{self.kind}"
+
+    class Bar:
+        def __init__(self):
+            self.n, self.postfixes = 0, []
+
+        def update(self, k):
+            self.n += k
+
+        def set_postfix_str(self, text):
+            self.postfixes.append(text)
+
+    monkeypatch.setattr(runner, "_lower", lambda b, scorer, c, a, m: Lowered(scorer.kind))
+    monkeypatch.setattr(runner, "_COMPILED", {})
+    kinds = ["roi", "scene", "roi", "ig"]
+    jobs = [(True, fake(k), None, (np.zeros(2),), None) for k in kinds]
+    assert runner.precompile_count(jobs) == 3
+    bar = Bar()
+    wait = runner.start_precompile(jobs, workers=3, labels=["ours", "S-VB", "RS-RB", "IG"],
+                                   bar=bar)
+    assert bar.postfixes[0] == "tracing ours/RS-RB"  # longest compile first, shared by two
+    assert bar.postfixes[-1] == "compiling ours/RS-RB, IG, S-VB" and bar.n == 0
+    gate.set()
+    wait()
+    assert bar.n == 3 and bar.postfixes[-1] == ""
+    assert runner.precompile_count(jobs) == 0
+
+
+def test_ticking_redraws_on_a_terminal_only():
+    import time
+
+    from lgas_jax._src.runtime.progress import ticking
+
+    class Stream:
+        def __init__(self, tty):
+            self.tty = tty
+
+        def isatty(self):
+            return self.tty
+
+    class Bar:
+        disable = False
+
+        def __init__(self, tty):
+            self.fp, self.redraws = Stream(tty), 0
+
+        def refresh(self):
+            self.redraws += 1
+
+    tty, log = Bar(True), Bar(False)
+    for bar in (tty, log):
+        with ticking(bar, interval=0.05):
+            time.sleep(0.3)
+    assert tty.redraws >= 3 and log.redraws == 0
+    n = tty.redraws
+    time.sleep(0.15)
+    assert tty.redraws == n  # the thread stopped with the block

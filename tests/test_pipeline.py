@@ -95,6 +95,26 @@ def _seg(scene, active, view):
     return np.asarray(render(scene.with_active(active), view, CFG.cam).seg)
 
 
+def _futile_repeats(res, cfg) -> list:
+    """NumPy re-check of the futile-removal rule: (slot, viewpoint) of every removal of an object
+    whose latest earlier removal, from a viewpoint near this one, gained < cfg.min_removal_gain."""
+    cov = np.concatenate([[res.coverage0], res.coverage]).astype(np.float64)
+    last, out = {}, []
+    for s, (k, vi) in enumerate(zip(res.removed, res.step_view)):
+        if k < 0:
+            continue
+        view = np.asarray(res.views[vi], np.float64)
+        if k in last:
+            v, gain = last[k]
+            d0, d1 = view[3:] - view[:3], v[3:] - v[:3]
+            cos = d0 @ d1 / (np.linalg.norm(d0) * np.linalg.norm(d1))
+            if (gain < cfg.min_removal_gain and np.linalg.norm(view[:3] - v[:3])
+                    < cfg.near_view_radius and cos > np.cos(np.deg2rad(cfg.near_view_angle_deg))):
+                out.append((int(k), int(vi)))
+        last[k] = (view, cov[s + 1] - cov[s])
+    return out
+
+
 def test_episode_invariants_every_method(tasks, episodes):
     r_max = CFG.max_removals_per_view
     saw_removal = saw_views = 0
@@ -114,6 +134,8 @@ def test_episode_invariants_every_method(tasks, episodes):
             assert res.objects_moved == int((res.removed >= 0).sum()) == sum(
                 len(v) for v in res.removed_per_view)
             assert all(len(v) <= r_max for v in res.removed_per_view)
+            assert res.distinct_objects_moved == len({int(k) for k in res.removed if k >= 0})
+            assert not _futile_repeats(res, CFG), name
             assert np.all(rec.step_view[n:] == -1) and np.all(np.diff(res.step_view) >= 0)
             for s in range(n):
                 act, view = rec.step_active[s], rec.views[rec.step_view[s]]
@@ -129,6 +151,41 @@ def test_episode_invariants_every_method(tasks, episodes):
             saw_removal += res.objects_moved > 0
             saw_views += res.unique_viewpoints > 1
     assert saw_removal and saw_views  # the test exercised both loops
+
+
+def test_futile_removals_closed_form():
+    from lgas_jax._src.planning.episode import futile_removals
+
+    cfg = SensingConfig(min_removal_gain=0.005, near_view_radius=0.3, near_view_angle_deg=45.0)
+    view = jnp.asarray([0.0, 0.0, 0.8, 1.0, 0.0, 0.8])  # looking along +x
+    last = jnp.asarray([[0.2, 0.0, 0.8, 1.0, 0.0, 0.8],    # 0.2 m away, same direction
+                        [0.0, 0.29, 0.8, 1.0, 0.29, 0.8],  # 0.29 m away
+                        [0.0, 0.31, 0.8, 1.0, 0.31, 0.8],  # 0.31 m: too far
+                        [0.0, 0.0, 0.8, 1.0, 0.9, 0.8],    # 42 deg off
+                        [0.0, 0.0, 0.8, 1.0, 1.1, 0.8],    # 48 deg off
+                        [0.0, 0.0, 0.8, 1.0, 0.0, 0.8]])   # the same view
+    gain = jnp.asarray([0.0, 0.004, 0.0, 0.0, 0.0, jnp.inf])
+    assert futile_removals(view, last, gain, cfg).tolist() == [True, True, False, True, False,
+                                                                False]
+    big = gain.at[0].set(0.005)  # exactly the threshold gained enough
+    assert not bool(futile_removals(view, last, big, cfg)[0])
+    off = cfg.replace(min_removal_gain=0.0)
+    assert not futile_removals(view, last, gain, off).any()
+
+
+def test_rule_off_repeats_futile_removals(tasks, nets, episodes):
+    """Without the rule (min_removal_gain 0, the literal Alg. 2) VB removes again what gained
+    nothing from close by; with it (the episodes fixture) it never does."""
+    off = CFG.replace(min_removal_gain=0.0)
+    repeats = 0
+    for name in ("ours", "S-VB"):
+        for i, (sc, text, _, _) in enumerate(tasks):
+            res = run_episode(jax.random.PRNGKey(7 + i), sc, text, name, cfg=off, nets=nets,
+                              images=False)
+            repeats += len(_futile_repeats(res, CFG))
+            assert res.distinct_objects_moved <= res.objects_moved
+            assert not _futile_repeats(episodes[name][i], CFG)
+    assert repeats > 0
 
 
 def test_images_and_record_agree(tasks, episodes):

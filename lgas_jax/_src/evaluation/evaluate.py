@@ -15,7 +15,6 @@ what they did, up to the limits); ``episodes.csv`` has every episode.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -33,7 +32,7 @@ from lgas_jax._src.evaluation.result import result_from_record
 from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_options,
                                            compiled_episode, episode_args, ground_prompt,
-                                           start_precompile)
+                                           precompile_count, start_precompile)
 from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
 from lgas_jax._src.sensing.views import initial_viewpoint
 
@@ -148,10 +147,17 @@ def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, policy, mesh)
 
 
 def _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, workers,
-                      longest_first: bool = True, options: dict | None = None):
+                      longest_first: bool = True, options: dict | None = None,
+                      progress: bool = False):
     """Start compiling every method's episode program (runner.start_precompile) -> ``wait()``,
     which returns {method name: seconds}. nets_of: method name -> (Scorer, variables); scenes,
-    boxes and masks may be abstract (ShapeDtypeStruct leaves) when mesh is None."""
+    boxes and masks may be abstract (ShapeDtypeStruct leaves) when mesh is None. progress: a
+    bar counts the programs until ``wait()`` returns, with the elapsed time and what is being
+    traced and compiled."""
+    import contextlib
+
+    from lgas_jax._src.runtime.progress import progress_bar, ticking
+
     n, jobs = len(keys), []
     for m in chosen:
         scorer, variables = nets_of[m.name]
@@ -162,8 +168,24 @@ def _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, me
         args = chunk(keys, scenes, boxes, masks) if mesh is not None else jax.eval_shape(
             chunk, keys, scenes, boxes, masks)
         jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
-    wait = start_precompile(jobs, workers, longest_first, options)
-    return lambda: {m.name: s for m, s in zip(chosen, wait())}
+    count = precompile_count(jobs, options)
+    bar = progress_bar(total=count, desc=f"compiling {count} episode programs of "
+                       f"{len(chosen)} methods", unit="program", enabled=progress and count > 0)
+    tick = contextlib.ExitStack()
+    tick.enter_context(ticking(bar))
+    tick.callback(bar.close)
+    try:
+        wait = start_precompile(jobs, workers, longest_first, options,
+                                labels=[m.name for m in chosen], bar=bar)
+    except BaseException:
+        tick.close()
+        raise
+
+    def done():
+        with tick:
+            return {m.name: s for m, s in zip(chosen, wait())}
+
+    return done
 
 
 def _abstract_inputs(k_scene, scene_cfg, n: int, grid):
@@ -252,9 +274,6 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     nets_of = {m.name: methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
                for m in chosen}  # the weights
     step = _chunk_step(batch_size, timing, mesh)
-    if progress:
-        print(f"compiling the episode programs of {len(chosen)} methods ...", file=sys.stderr,
-              flush=True)
     # The programs need only the inputs' shapes: without a mesh (whose arrays must be placed
     # first) they compile in threads while the scenes, prompts and ROIs are made below.
     t_compile = time.perf_counter()
@@ -262,7 +281,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     if mesh is None:
         a_scenes, a_boxes, a_masks = _abstract_inputs(k_scene, scene_cfg, n, cfg.grid)
         wait = _start_precompile(chosen, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
-                                 mesh, compile_workers, options=xla_options)
+                                 mesh, compile_workers, options=xla_options, progress=progress)
     t_data = time.perf_counter()
     scenes = sample_scenes(k_scene, scene_cfg, n)
     host = _host_device()  # None: the default device
@@ -275,7 +294,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     setup_wall = (t_compile - t_start) + (time.perf_counter() - t_data)
     if wait is None:
         wait = _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
-                                 compile_workers, options=xla_options)
+                                 compile_workers, options=xla_options, progress=progress)
     compile_s = wait()
     t0 = time.perf_counter()
     compile_wall = t0 - t_compile  # first lowering to last executable, overlapping the setup
@@ -283,8 +302,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     episodes, late_compile = [], 0.0
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate")
+        from lgas_jax._src.runtime.progress import progress_bar
+
+        bar = progress_bar(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate")
     for m in chosen:
         if bar is not None:
             bar.set_postfix(method=m.name)

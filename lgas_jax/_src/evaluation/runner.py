@@ -100,7 +100,7 @@ _COMPILE_RANK = {"oracle": 0, "roi": 1, "random": 2, "ig": 3, "scene": 4}
 
 
 def start_precompile(jobs, workers: int | None = None, longest_first: bool = True,
-                     options: dict | None = None):
+                     options: dict | None = None, labels=None, bar=None):
     """Start compiling several episode programs: jobs = [(batched, scorer, cfg, args, mesh)];
     returns ``wait()``, which blocks until all are compiled and returns each job's seconds.
 
@@ -112,18 +112,29 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
     (workers: default one per program, at most os.cpu_count()). The executables land in the
     cache that ``compiled_episode`` reads (options: as there, for every job). A job's seconds
     are its lowering + its own compile (0.0 for a program already compiled or repeated in
-    ``jobs``); their sum exceeds the wall.
+    ``jobs``); their sum exceeds the wall. labels: a name per job (e.g. its method); bar: a
+    tqdm bar (total = programs to compile, ``precompile_count``) that counts the compiled
+    programs and names, in its postfix, the one being traced and those compiling.
     """
     import os
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor
+    from concurrent.futures import wait as wait_any
 
-    seconds, first = [0.0] * len(jobs), {}
+    seconds, first, names = [0.0] * len(jobs), {}, {}
     for i, job in enumerate(jobs):  # the first job of each program not compiled yet
         sig = _signature(*job, options)
         if sig not in _COMPILED:
             first.setdefault(sig, i)
+            names.setdefault(sig, []).append(str(labels[i]) if labels else f"program {i}")
     if not first:
         return lambda: seconds
+    name = {sig: "/".join(n) for sig, n in names.items()}  # methods sharing one program
+
+    def show(tracing=None):
+        if bar is not None:
+            busy = [name[sig] for _, sig, _, fut in futures if not fut.done()]
+            bar.set_postfix_str("; ".join(([f"tracing {tracing}"] if tracing else [])
+                                          + ([f"compiling {', '.join(busy)}"] if busy else [])))
 
     def build(lowered):
         t0 = time.perf_counter()
@@ -135,19 +146,36 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
         order = sorted(first.items(), key=lambda kv: _COMPILE_RANK.get(jobs[kv[1]][1].kind, 0)
                        ) if longest_first else first.items()
         for sig, i in order:
+            show(tracing=name[sig])
             t0 = time.perf_counter()
             lowered = _lower(*jobs[i])
             futures.append((i, sig, time.perf_counter() - t0, pool.submit(build, lowered)))
+        show()
     finally:
         pool.shutdown(wait=False)  # the submitted compiles run on; wait() collects them
 
     def wait() -> list[float]:
-        for i, sig, lower_s, fut in futures:
-            _COMPILED[sig], compile_s = fut.result()
-            seconds[i] = lower_s + compile_s
-        return seconds
+        counted = set()
+        while True:  # as they finish, so that the bar counts each program when it is ready
+            for i, sig, lower_s, fut in futures:
+                if fut.done() and i not in counted:
+                    _COMPILED[sig], compile_s = fut.result()
+                    seconds[i] = lower_s + compile_s
+                    counted.add(i)
+                    if bar is not None:
+                        bar.update(1)
+                    show()
+            pending = [f for i, _, _, f in futures if i not in counted]
+            if not pending:
+                return seconds
+            wait_any(pending, return_when=FIRST_COMPLETED)
 
     return wait
+
+
+def precompile_count(jobs, options: dict | None = None) -> int:
+    """How many distinct programs not compiled yet ``start_precompile(jobs)`` would compile."""
+    return len({_signature(*job, options) for job in jobs} - set(_COMPILED))
 
 
 def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):

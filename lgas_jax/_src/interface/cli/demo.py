@@ -14,12 +14,12 @@ import contextlib
 import glob
 import os
 import sys
-import threading
 import time
 
 import numpy as np
 
 from lgas_jax._src.interface.cli.errors import UsageError
+from lgas_jax._src.interface.cli.text import vec_text
 
 DEFAULT_PROMPT = "show me behind the purple cylinder"  # the paper's Fig. 3 prompt
 HELP = "one sensing episode on the embedded scene, with images, plots and summary.json"
@@ -50,30 +50,14 @@ def add_args(p) -> None:
 def _ticker(desc: str, enabled: bool):
     """An elapsed-time bar while one long call (compile + episode) runs: it has no steps to
     count, but a person should see that it is working and for how long."""
-    if not enabled:
-        yield
-        return
-    from tqdm.auto import tqdm
+    from lgas_jax._src.runtime.progress import progress_bar, ticking
 
-    bar = tqdm(total=None, desc=desc, bar_format="{desc}: {elapsed}", file=sys.stderr)
-    stop = threading.Event()
-
-    def tick():
-        while not stop.wait(0.5):
-            bar.refresh()
-
-    t = threading.Thread(target=tick, daemon=True)
-    t.start()
+    bar = progress_bar(desc=desc, enabled=enabled)
     try:
-        yield
+        with ticking(bar):
+            yield
     finally:
-        stop.set()
-        t.join()
         bar.close()
-
-
-def _vec(v) -> str:
-    return "(" + ", ".join(f"{x:.2f}" for x in np.asarray(v, np.float64)) + ")"
 
 
 DEMO_FILES = ("overview.png", "images.png", "coverage.png", "scene3d.png", "summary.json")
@@ -154,7 +138,7 @@ def run(args) -> int:
     files = {"overview": "overview.png"}
     overview = np.asarray(render(scene, v0, cfg.cam).rgb)
     plots.save_image(os.path.join(out, files["overview"]), overview)
-    _say(f"I0: overview from v0 {_vec(v0[:3])} looking at {_vec(v0[3:])} -> "
+    _say(f"I0: overview from v0 {vec_text(v0[:3])} looking at {vec_text(v0[3:])} -> "
          f"{os.path.join(out, files['overview'])}")
 
     box = np.asarray(roi.box)
@@ -188,7 +172,7 @@ def run(args) -> int:
         name = f"images/I{s + 1:02d}.png"
         plots.save_image(os.path.join(out, name), img)
         images.append(img), views.append(view)
-        what = (f"viewpoint v{vi + 1} at {_vec(view[:3])} looking at {_vec(view[3:])}"
+        what = (f"viewpoint v{vi + 1} at {vec_text(view[:3])} looking at {vec_text(view[3:])}"
                 if removed < 0 else f"v{vi + 1} again after removing obj_{removed} "
                 f"({labels.get(removed, '?')})")
         before = res.coverage0 if s == 0 else float(res.coverage[s - 1])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 from lgas_jax._src.interface.cli import options
+from lgas_jax._src.interface.cli.text import json_floats, view_text
 
 HELP = "write the overview image I0 of a scene and list what it shows"
 DESCRIPTION = ("Render the overview image I0 (Alg. 2, line 3) of the default scene, or of a "
@@ -46,7 +47,7 @@ def run(args) -> int:
           f"{hi[2] - lo[2]:.2f} m high, front face {lo[0]:.2f} m from the robot, "
           f"{int(np.asarray(scene.active).sum())} objects")
     ids, counts = np.unique(seg[seg >= 0], return_counts=True)
-    print(f"I0 from viewpoint {np.round(np.asarray(view), 3).tolist()} shows {len(ids)} objects "
+    print(f"I0 from v0, {view_text(view)}, shows {len(ids)} objects "
           f"({100 * (seg == -1).mean():.0f}% shelf, {100 * (seg == -2).mean():.0f}% nothing):")
     visible = []
     for k, c in sorted(zip(ids, counts), key=lambda kc: -kc[1]):
@@ -56,6 +57,6 @@ def run(args) -> int:
     from lgas_jax._src.runtime.fileio import atomic_write_json
 
     atomic_write_json(os.path.join(args.out, "overview.json"),
-                      dict(view=np.asarray(view).tolist(), visible=visible))
+                      dict(view=json_floats(view), visible=visible))
     print(f"wrote {path}")
     return 0

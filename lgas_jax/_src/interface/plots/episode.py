@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import textwrap
 
 import numpy as np
 
@@ -79,56 +80,83 @@ def images_figure(images, captions=None, roi_box=None, views=None, cam=None, col
     return fig
 
 
+STEPS_PER_ROW = 12  # images per row of the coverage figure; longer episodes wrap
+
+
+def wrap_title(title: str, width_in: float, fontsize: float = 10) -> str:
+    """``title`` broken into lines that fit ``width_in`` inches at ``fontsize`` points."""
+    chars = max(20, int(width_in * 72 / (0.55 * fontsize)))
+    return "\n".join(textwrap.wrap(title, chars)) if title else title
+
+
 def coverage_figure(coverage0: float, coverage, removed, step_view, c_max: float = 0.8,
-                    labels: dict | None = None, title: str | None = None):
+                    labels: dict | None = None, title: str | None = None,
+                    per_row: int = STEPS_PER_ROW):
     """ROI coverage after I^0 and after every later image (eq. 1), in percent.
 
     coverage (n,): after each step; removed (n,): slot taken out before the step's image
     (-1: a new viewpoint); step_view (n,): viewpoint index of each step; labels: slot ->
-    name for the annotations. Circles: new viewpoints; triangles: the same viewpoint after a
-    removal; the dashed line is c_max, where the episode stops with success.
+    name, written under the image it was removed before. Circles: new viewpoints; triangles:
+    the same viewpoint after a removal; the dashed line is c_max, where the episode stops
+    with success. A long episode wraps onto rows of ``per_row`` images, all on one scale, so
+    the figure keeps its width and its labels their size at any episode length.
     """
     plt = _plt()
     labels = labels or {}
     cov = 100 * np.concatenate([[float(coverage0)], np.asarray(coverage, np.float64)])
     removed = np.asarray(removed, np.int64)
     step_view = np.asarray(step_view, np.int64)
-    steps = np.arange(cov.size)
-    fig, ax = plt.subplots(figsize=(max(5.5, 1.1 * cov.size + 3), 3.8))
-    n_views = int(step_view.max()) + 1 if step_view.size else 0
-    for vi in range(n_views):  # shade the steps taken at each viewpoint
-        idx = np.flatnonzero(step_view == vi) + 1
-        ax.axvspan(idx.min() - 0.45, idx.max() + 0.45, color=f"C{vi % 10}", alpha=0.08, lw=0)
-        ax.text(idx.mean(), 103, f"viewpoint v{vi + 1}", ha="center", va="top", fontsize=8,
-                color=f"C{vi % 10}")
-    ax.plot(steps, cov, color="0.3", lw=1.5, zorder=2)
-    ax.scatter([0], cov[:1], marker="s", s=55, color="0.45", zorder=3, label="overview I0")
-    new = np.flatnonzero(removed < 0) + 1
-    rem = np.flatnonzero(removed >= 0) + 1
-    ax.scatter(new, cov[new], marker="o", s=60, color=VIEW_COLOR, zorder=3,
-               label="new viewpoint")
-    if rem.size:
-        ax.scatter(rem, cov[rem], marker="^", s=70, color=ROI_COLOR, zorder=3,
-                   label="same viewpoint, after removing")
-    for s in rem:
-        ax.annotate(f"−{labels.get(int(removed[s - 1]), f'obj_{removed[s - 1]}')}",
-                    (s, cov[s]), textcoords="offset points", xytext=(0, 9), ha="center",
-                    fontsize=8, color=ROI_COLOR)
-    for s in steps:
-        ax.annotate(f"{cov[s]:.0f}%", (s, cov[s]), textcoords="offset points", xytext=(7, -12),
-                    ha="left", fontsize=8, color="0.25")  # right-below: clear of c_max
-    ax.axhline(100 * c_max, ls="--", color="green", lw=1.2,
-               label=f"c_max = {100 * c_max:.0f}% (success)")
-    ax.set_xticks(steps, [f"I{s}" for s in steps])
-    ax.set_xlim(-0.6, steps[-1] + 0.6)
-    ax.set_ylim(0, 106)
-    ax.set_xlabel("image (step)")
-    ax.set_ylabel("ROI coverage (%)")
-    ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    view_of = np.concatenate([[-1], step_view])  # per image; -1: I0 (v0)
+    gone = np.concatenate([[-1], removed])
+    n = cov.size
+    cols, rows = min(n, per_row), math.ceil(n / per_row)
+    width = 1.0 * cols + 1.8  # 1 inch per image: a wrapped object name fits under it
+    fig, axes = plt.subplots(rows, 1, figsize=(max(width, 5.0), 2.9 * rows + 0.9),
+                             squeeze=False, layout="constrained")
+    for r, ax in enumerate(axes[:, 0]):
+        steps = np.arange(r * per_row, min(n, (r + 1) * per_row))
+        for vi in np.unique(view_of[steps]):  # shade the steps taken at each viewpoint
+            if vi < 0:
+                continue
+            idx = steps[view_of[steps] == vi]
+            ax.axvspan(idx.min() - 0.45, idx.max() + 0.45, color=f"C{vi % 10}", alpha=0.08,
+                       lw=0)
+            ax.text(idx.mean(), 103, f"viewpoint v{vi + 1}" if idx.size > 1 else f"v{vi + 1}",
+                    ha="center", va="top", fontsize=8, color=f"C{vi % 10}")
+        line = np.arange(max(steps[0] - 1, 0), steps[-1] + 1)  # from the last row's end on
+        ax.plot(line, cov[line], color="0.3", lw=1.5, zorder=2)
+        kinds = (("overview I0", "s", 55, "0.45", view_of < 0),
+                 ("new viewpoint", "o", 60, VIEW_COLOR, (view_of >= 0) & (gone < 0)),
+                 ("same viewpoint, after removing", "^", 70, ROI_COLOR, gone >= 0))
+        for label, marker, size, color, mask in kinds:
+            sel = steps[mask[steps]]
+            if mask.any():  # every row has every legend entry of the episode
+                ax.scatter(sel, cov[sel], marker=marker, s=size, color=color, zorder=3,
+                           label=label)
+        for s in steps:
+            ax.annotate(f"{cov[s]:.0f}%", (s, cov[s]), textcoords="offset points",
+                        xytext=(7, -12), ha="left", fontsize=8, color="0.25")  # clear of c_max
+        ax.axhline(100 * c_max, ls="--", color="green", lw=1.2,
+                   label=f"c_max = {100 * c_max:.0f}% (success)")
+        ticks = []
+        for s in steps:  # what went before the image, wrapped to the image's inch
+            k = int(gone[s])
+            name = labels.get(k, f"obj_{k}") if k >= 0 else ""
+            ticks.append(f"I{s}" + ("\n" + "\n".join(textwrap.wrap("−" + name, 13))
+                                    if name else ""))
+        ax.set_xticks(steps, ticks, fontsize=8)
+        for t, s in zip(ax.get_xticklabels(), steps):
+            if gone[s] >= 0:
+                t.set_color(ROI_COLOR)
+        ax.set_xlim(steps[0] - 0.6, steps[0] + cols - 0.4)  # one scale in every row
+        ax.set_ylim(0, 106)
+        ax.set_ylabel("ROI coverage (%)")
+        ax.grid(axis="y", alpha=0.3)
+    axes[-1, 0].set_xlabel("image (step); red: the object removed just before it")
+    axes[0, 0].legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=4,
+                      frameon=False)  # above the data, never on it
     if title:
-        ax.set_title(title, fontsize=10)
-    fig.tight_layout()
+        fig.suptitle(wrap_title(title, max(width, 5.0)), fontsize=10)
     return fig
 
 

@@ -78,29 +78,72 @@ def _footprint(scene, k: int):
     return np.array(hull)
 
 
+# Where a label may go around its point, in offset points, nearest first (place_labels):
+# beside it, then on rings further out (joined to the point by a leader line).
+_NEAR = [(6, 3), (6, -13), (-6, 3), (-6, -13), (0, 9), (0, -20)]
+_RINGS = [(round(r * np.cos(a)), round(r * np.sin(a) - 5)) for r in (20, 32, 44, 56)
+          for a in np.deg2rad([30, -30, 150, -150, 90, -90, 0, 180])]
+
+
+def place_labels(ax, points, texts, fontsize: float = 9, leaders: bool = False, **kw) -> list:
+    """Annotate ``points`` (N, 2) in ``ax``'s data coordinates (for a 3D axes: its projected
+    2D coordinates) with ``texts``, each at the first of _OFFSETS whose box, in the layout
+    drawn last, meets no label placed before: no two labels overprint however close their
+    points; leaders: labels further out than beside their point get a line to it (crowded
+    3D views). Returns the Annotations."""
+    scale = ax.figure.dpi / 72.0  # points -> pixels
+    placed, out = [], []
+    for p, text in zip(np.asarray(points, np.float64).reshape(-1, 2), texts):
+        x, y = ax.transData.transform(p)
+        w = (0.62 * fontsize * max(len(t) for t in text.split("\n")) + 4) * scale
+        h = (1.25 * fontsize * (text.count("\n") + 1) + 2) * scale
+        for dx, dy in _NEAR + _RINGS:
+            ha = "left" if dx > 0 else ("right" if dx < 0 else "center")
+            x0 = x + dx * scale - (w if ha == "right" else w / 2 if ha == "center" else 0)
+            y0 = y + dy * scale
+            box = (x0, y0, x0 + w, y0 + h)
+            if not any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3]
+                       for b in placed):
+                break
+        placed.append(box)
+        far = leaders and (dx, dy) not in _NEAR
+        out.append(ax.annotate(text, tuple(p), xycoords="data", textcoords="offset points",
+                               xytext=(dx, dy), ha=ha, va="bottom", fontsize=fontsize,
+                               annotation_clip=False, zorder=1000,
+                               arrowprops=dict(arrowstyle="-", lw=0.6, color="0.3",
+                                               shrinkA=0, shrinkB=2) if far else None, **kw))
+    return out
+
+
 def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=None,
                  labels: dict | None = None, title: str | None = None):
     """Shelf, objects, ROI box, viewpoints and removed objects, in 3D and from above.
 
     scene: one Scene; roi_box (2, 3) world lo/hi; views (n, 6) chosen viewpoints in order
-    (camera position, look-at); v0 (6,) the overview viewpoint; removed: slots that were taken
-    out during the episode (drawn hatched with a red edge); anchor: the prompt's object slot
-    (black edge); labels: slot -> name for the legend of removed objects and the anchor.
+    (camera position, look-at); v0 (6,) the overview viewpoint; removed: slots taken out
+    during the episode, once per removal (drawn hatched with a red edge, numbered on the plan
+    in order of first removal, named with their removal count in its key); anchor: the
+    prompt's object slot (black edge, "A"); labels: slot -> name for the key. Every
+    viewpoint is labelled in both panels, labels never overprint.
     """
+    import collections
+
     plt = _plt()
+    from mpl_toolkits.mplot3d import proj3d
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
     from matplotlib.patches import Polygon, Rectangle
 
     from lgas_jax._src.scene.scene import shelf_boxes
 
     labels = labels or {}
-    removed = [int(r) for r in removed]
+    times = collections.Counter(int(r) for r in removed)
+    order = list(dict.fromkeys(int(r) for r in removed))  # first removal first
     views = np.zeros((0, 6)) if views is None else np.asarray(views, np.float64).reshape(-1, 6)
     lo, hi = np.asarray(scene.shelf_lo, np.float64), np.asarray(scene.shelf_hi, np.float64)
     active = np.asarray(scene.active, bool)
     rgb = np.clip(np.asarray(scene.obj_rgb, np.float64), 0, 1)
     fig = plt.figure(figsize=(14, 6.2))
-    gs = fig.add_gridspec(1, 2, width_ratios=(1.3, 1))
+    gs = fig.add_gridspec(1, 2, width_ratios=(1.25, 1), wspace=0.04)
     ax3 = fig.add_subplot(gs[0], projection="3d")
     ax2 = fig.add_subplot(gs[1])
 
@@ -115,9 +158,9 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
     ax2.add_patch(Rectangle((lo[1], lo[0]), hi[1] - lo[1], hi[0] - lo[0], fill=False,
                             ec="0.35", lw=1.0, label="shelf interior"))
 
-    n_tags = 0
+    tags, key = [], []  # plan-view tags (slot, text) and key entries (patch, label)
     for k in np.flatnonzero(active):
-        gone = k in removed
+        gone = k in times
         ec = ROI_COLOR if gone else ("black" if k == anchor else (0, 0, 0, 0.25))
         ax3.add_collection3d(Poly3DCollection(object_faces(scene, k), facecolor=rgb[k],
                                               alpha=0.35 if gone else 0.95, edgecolor=ec,
@@ -126,15 +169,15 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
         ax2.add_patch(Polygon(fp[:, ::-1], closed=True, fc=rgb[k], alpha=0.45 if gone else 0.9,
                               ec=ec, lw=2.0 if gone or k == anchor else 0.5,
                               hatch="///" if gone else None))
-        if gone or k == anchor:
-            tag = f"removed: {labels.get(k, f'obj_{k}')}" if gone else (
-                f"anchor: {labels.get(k, f'obj_{k}')}")
-            pos = np.asarray(scene.obj_pos[k], np.float64)
-            n_tags += 1  # alternate above / below: neighbouring tags do not overprint
-            ax2.annotate(tag, (pos[1], pos[0]), textcoords="offset points",
-                         xytext=(0, 12 if n_tags % 2 else -18),
-                         ha="center", fontsize=8, color=ec,
-                         bbox=dict(boxstyle="round,pad=0.2", fc="white", alpha=0.75, lw=0))
+    for i, k in enumerate(order, start=1):
+        tags.append((k, str(i), ROI_COLOR))
+        key.append((Rectangle((0, 0), 0, 0, fc=rgb[k], alpha=0.6, ec=ROI_COLOR, hatch="///"),
+                    f"{i}: {labels.get(k, f'obj_{k}')}, removed {times[k]}×"
+                    + (" (the anchor)" if k == anchor else "")))
+    if anchor is not None and anchor not in times and active[anchor]:
+        tags.append((anchor, "A", "black"))
+        key.append((Rectangle((0, 0), 0, 0, fc=rgb[anchor], ec="black", lw=2.0),
+                    f"A: {labels.get(anchor, f'obj_{anchor}')} (the anchor)"))
 
     if roi_box is not None:
         rb = np.asarray(roi_box, np.float64)
@@ -152,18 +195,15 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
         p, f = v[:3], v[3:]
         ax3.plot(*np.stack([p, f]).T, color=col, lw=1.2, ls=":")
         ax3.scatter(*p, color=col, s=40, marker="^", depthshade=False)
-        ax3.text(*p, f" {name}", color=col, fontsize=9)
         ax2.annotate("", xy=(f[1], f[0]), xytext=(p[1], p[0]),
                      arrowprops=dict(arrowstyle="->", color=col, lw=1.3, ls=":"))
         ax2.scatter([p[1]], [p[0]], color=col, s=55, marker="^", zorder=5)
-        ax2.annotate(name, (p[1], p[0]), textcoords="offset points", xytext=(6, -10),
-                     fontsize=9, color=col)
 
     pts = np.concatenate([np.stack([lo, hi]), views[:, :3], views[:, 3:]] +
                          ([np.asarray(v0, np.float64)[None, :3]] if v0 is not None else []))
     mn, mx = pts.min(0) - 0.03, pts.max(0) + 0.03
     ax3.set_xlim(mn[0], mx[0]), ax3.set_ylim(mn[1], mx[1]), ax3.set_zlim(mn[2], mx[2])
-    ax3.set_box_aspect(mx - mn, zoom=1.25)  # true proportions; zoom fills the panel
+    ax3.set_box_aspect(mx - mn)  # true proportions, nothing cut at the panel's edge
     from matplotlib.ticker import MaxNLocator
 
     ax3.zaxis.set_major_locator(MaxNLocator(3))  # the shelf is shallow: few z ticks
@@ -181,12 +221,28 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
     ax2.scatter([], [], marker="^", color=VIEW_COLOR, label="chosen viewpoints")
     if v0 is not None:
         ax2.scatter([], [], marker="^", color="0.45", label="overview v0")
-    if removed:
-        ax2.add_patch(Rectangle((0, 0), 0, 0, fc="white", ec=ROI_COLOR, hatch="///",
-                                label="removed (then put back)"))
-    ax2.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=3,
-               frameon=False)  # below the plan: the shelf stays unobstructed
+    handles, names = ax2.get_legend_handles_labels()
+    ax2.legend(handles + [h for h, _ in key], names + [t for _, t in key], fontsize=8,
+               loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False,
+               title="removed objects are put back" if order else None, title_fontsize=8)
     if title:
         fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
+    # fixed margins (tight_layout cannot size a 3D axes): the key right of the plan view
+    fig.subplots_adjust(left=0.0, right=0.80, bottom=0.09, top=0.90)
+
+    # labels last, in pixels of the final layout: every viewpoint and tag, none overprinting
+    fig.canvas.draw()
+    M = ax3.get_proj()
+    xy3 = [proj3d.proj_transform(*v[:3], M)[:2] for _, v, _ in cams]
+    for (name, _, col), a in zip(cams, place_labels(ax3, xy3, [n for n, _, _ in cams],
+                                                    leaders=True)):
+        a.set_color(col)  # on a white ground: readable over the objects
+        a.set_bbox(dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
+    xy2 = [(v[1], v[0]) for _, v, _ in cams]
+    for (name, _, col), a in zip(cams, place_labels(ax2, xy2, [n for n, _, _ in cams])):
+        a.set_color(col)
+    centre = [_footprint(scene, k)[:, ::-1].mean(0) for k, _, _ in tags]
+    for (_, text, col), a in zip(tags, place_labels(ax2, centre, [t for _, t, _ in tags], 8)):
+        a.set_color(col)
+        a.set_bbox(dict(boxstyle="circle,pad=0.15", fc="white", ec=col, lw=0.8, alpha=0.9))
     return fig

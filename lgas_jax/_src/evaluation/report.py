@@ -114,45 +114,82 @@ def _csv(rows, fields) -> bytes:
 
 
 def density_bins(densities, n_bins: int = 4):
-    """Quantile bin edges (at most n_bins bins, distinct edges) and each value's bin index."""
+    """Bin edges of the densities and each value's bin index: one bin per distinct value when
+    there are at most ``n_bins`` of them, else ``n_bins`` quantile bins (fewer where quantiles
+    coincide). Every bin holds at least one value."""
     d = np.asarray(densities, np.float64)
-    edges = np.unique(np.quantile(d, np.linspace(0, 1, n_bins + 1))) if d.size else np.zeros(1)
-    if edges.size < 2:
-        edges = np.array([d.min() - 0.5, d.max() + 0.5]) if d.size else np.array([0.0, 1.0])
+    if not d.size:
+        return np.array([0.0, 1.0]), np.zeros(0, np.int64)
+    values = np.unique(d)
+    if values.size <= n_bins:  # the data's own values: no empty or split bins
+        mid = 0.5 * (values[:-1] + values[1:])
+        pad = 0.5 * (np.min(np.diff(values)) if values.size > 1 else 1.0)
+        edges = np.concatenate([[values[0] - pad], mid, [values[-1] + pad]])
+    else:
+        edges = np.unique(np.quantile(d, np.linspace(0, 1, n_bins + 1)))
     idx = np.clip(np.searchsorted(edges, d, side="right") - 1, 0, edges.size - 2)
+    used = np.unique(idx)  # quantile ties can leave a bin empty: merge it away
+    if used.size < edges.size - 1:
+        edges = np.concatenate([edges[used], edges[-1:]])
+        idx = np.searchsorted(used, idx)
     return edges, idx
 
 
+# Methods on one density figure: a colour, marker and dash each, and a slot of their own in
+# every bin (SR as grouped bars: equal rates, e.g. 100% everywhere, stay side by side).
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "h", "<", ">", "p")
+_DASHES = ("-", "--", "-.", ":")
+
+
 def density_figure_png(res, n_bins: int = 4) -> bytes:
-    """PNG bytes of the region-density figure: SR, objects moved, viewpoints vs density bin."""
+    """PNG bytes of the region-density figure: SR, objects moved, viewpoints per density bin
+    (``density_bins``: as many as the data has, each labelled with its mean density and scene
+    count); legend outside the data."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     eps = res.episodes
-    first = res.settings["methods"][0]
-    scenes = [e for e in eps if e["method"] == first]
-    edges, _ = density_bins([e["density"] for e in scenes], n_bins)
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
-    for name in res.settings["methods"]:
+    methods = res.settings["methods"]
+    scenes = [e for e in eps if e["method"] == methods[0]]
+    dens = [e["density"] for e in scenes]
+    edges, idx_scene = density_bins(dens, n_bins)
+    n_b = edges.size - 1
+    centres = [np.mean([d for d, b in zip(dens, idx_scene) if b == k]) for k in range(n_b)]
+    per_bin = np.bincount(idx_scene, minlength=n_b)
+    width = 0.8 / len(methods)  # each method's slot in a bin
+    handles = []
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), layout="constrained")
+    for j, name in enumerate(methods):
         rows = [e for e in eps if e["method"] == name]
         idx = np.clip(np.searchsorted(edges, [e["density"] for e in rows], side="right") - 1,
-                      0, edges.size - 2)
-        for ax, col, scale in zip(axes, ("success", "objects_moved", "viewpoints"),
-                                  (100.0, 1.0, 1.0)):
-            y = [scale * np.mean([r[col] for r, b in zip(rows, idx) if b == k])
-                 if np.any(idx == k) else np.nan for k in range(centres.size)]
-            ax.plot(centres, y, marker="o", label=name)
-    for ax, title in zip(axes, ("SR (%)", "# objects moved", "# viewpoints")):
-        ax.set_xlabel("region density (objects / m³)")
+                      0, n_b - 1)
+        x = np.arange(n_b) + (j - (len(methods) - 1) / 2) * width
+        mean = lambda col, scale=1.0: [  # noqa: E731
+            scale * np.mean([r[col] for r, b in zip(rows, idx) if b == k])
+            if np.any(idx == k) else np.nan for k in range(n_b)]
+        color = f"C{j % 10}"
+        style = dict(marker=_MARKERS[j % len(_MARKERS)], ls=_DASHES[j % len(_DASHES)],
+                     color=color, ms=6, lw=1.4)
+        axes[0].bar(x, mean("success", 100.0), width * 0.9, color=color)
+        for ax, col in zip(axes[1:], ("objects_moved", "viewpoints")):
+            ax.plot(x, mean(col), alpha=0.9, **style)
+        handles.append(Line2D([], [], label=name, **style))  # one key for bars and lines
+    ticks = [f"{c:.0f}\n({n} scene{'s' if n != 1 else ''})" for c, n in zip(centres, per_bin)]
+    for ax, title in zip(axes, ("SR (%)", "# objects moved (removals)", "# viewpoints")):
+        ax.set_xlabel("region density (objects / m³), mean of the bin")
         ax.set_title(title)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle(f"{res.settings['n_scenes']} scenes, {centres.size} quantile bins of region "
-                 "density" + (" -- UNTRAINED nets" if res.settings.get("untrained_nets") else ""))
-    fig.tight_layout()
+        ax.grid(alpha=0.3, axis="y")
+        ax.set_xticks(np.arange(n_b), ticks)
+        ax.set_xlim(-0.5, n_b - 0.5)
+    axes[0].set_ylim(0, 105)
+    fig.legend(handles=handles, loc="outside right center", fontsize=8, frameon=False)
+    what = "bins, one per distinct density" if n_b == np.unique(dens).size and n_b <= n_bins \
+        else "quantile bins of region density"
+    fig.suptitle(f"{res.settings['n_scenes']} scenes in {n_b} {what}"
+                 + (" -- UNTRAINED nets" if res.settings.get("untrained_nets") else ""))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)

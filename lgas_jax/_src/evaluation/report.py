@@ -142,7 +142,18 @@ _DASHES = ("-", "--", "-.", ":")
 
 
 def density_figure_png(res, n_bins: int = 4) -> bytes:
-    """PNG bytes of the region-density figure: SR, objects moved, viewpoints per density bin
+    """PNG bytes of ``density_figure``."""
+    import matplotlib.pyplot as plt
+
+    fig = density_figure(res, n_bins)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def density_figure(res, n_bins: int = 4):
+    """The region-density figure (matplotlib): SR, objects moved, viewpoints per density bin
     (``density_bins``: as many as the data has, each labelled with its mean density and scene
     count); legend outside the data."""
     import matplotlib
@@ -190,10 +201,7 @@ def density_figure_png(res, n_bins: int = 4) -> bytes:
         else "quantile bins of region density"
     fig.suptitle(f"{res.settings['n_scenes']} scenes in {n_b} {what}"
                  + (" -- UNTRAINED nets" if res.settings.get("untrained_nets") else ""))
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return fig
 
 
 def write_results(res, out_dir, command: str | None = None) -> list:

@@ -63,6 +63,11 @@ def object_faces(scene, k: int, n: int = 16) -> list:
                                                      np.asarray(scene.obj_size[k]), n)]
 
 
+def _cross2(a, b) -> float:
+    """z of the cross product of two 2D vectors (np.cross of 2D vectors is deprecated)."""
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
 def _footprint(scene, k: int):
     """(M, 2) outline of slot k seen from above: the convex hull of its faces' x-y points."""
     pts = np.concatenate(object_faces(scene, k, 24))[:, :2]
@@ -72,7 +77,7 @@ def _footprint(scene, k: int):
     pts = pts[order]
     hull = []  # monotone chain on angle-sorted points is enough for these convex primitives
     for p in np.concatenate([pts, pts[:1]]):
-        while len(hull) >= 2 and np.cross(hull[-1] - hull[-2], p - hull[-2]) <= 0:
+        while len(hull) >= 2 and _cross2(hull[-1] - hull[-2], p - hull[-2]) <= 0:
             hull.pop()
         hull.append(p)
     return np.array(hull)
@@ -92,9 +97,12 @@ def place_labels(ax, points, texts, fontsize: float = 9, leaders: bool = False, 
     points; leaders: labels further out than beside their point get a line to it (crowded
     3D views). Returns the Annotations."""
     scale = ax.figure.dpi / 72.0  # points -> pixels
-    placed, out = [], []
-    for p, text in zip(np.asarray(points, np.float64).reshape(-1, 2), texts):
-        x, y = ax.transData.transform(p)
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    marks = ax.transData.transform(points)
+    m = 4.0 * scale  # every point's marker is an obstacle too
+    placed = [(x - m, y - m, x + m, y + m) for x, y in marks]
+    out = []
+    for p, (x, y), text in zip(points, marks, texts):
         w = (0.62 * fontsize * max(len(t) for t in text.split("\n")) + 4) * scale
         h = (1.25 * fontsize * (text.count("\n") + 1) + 2) * scale
         for dx, dy in _NEAR + _RINGS:
@@ -239,7 +247,8 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
         a.set_color(col)  # on a white ground: readable over the objects
         a.set_bbox(dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
     xy2 = [(v[1], v[0]) for _, v, _ in cams]
-    for (name, _, col), a in zip(cams, place_labels(ax2, xy2, [n for n, _, _ in cams])):
+    for (name, _, col), a in zip(cams, place_labels(ax2, xy2, [n for n, _, _ in cams],
+                                                    leaders=True)):
         a.set_color(col)
     centre = [_footprint(scene, k)[:, ::-1].mean(0) for k, _, _ in tags]
     for (_, text, col), a in zip(tags, place_labels(ax2, centre, [t for _, t, _ in tags], 8)):

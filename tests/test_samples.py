@@ -157,9 +157,16 @@ def test_generate_resume_identical(tmp_path, writers):
 def test_generate_rejects_mismatch_and_bad_make_fn(tmp_path):
     cfg = {"voxel": SMALL_VOXEL}
     S.generate_dataset(tmp_path / "a", make_fn, 24, SHARD, seed=0, config=cfg, progress=False)
-    with pytest.raises(S.DatasetError, match="different"):
+    with pytest.raises(S.DatasetError, match=r"other arguments \(seed 0 there, 1 now\)") as e:
         S.generate_dataset(tmp_path / "a", make_fn, 24, SHARD, seed=1, config=cfg,
                            progress=False)
+    assert "[" not in str(e.value)  # words, not a Python list
+    with pytest.raises(S.DatasetError, match=r"n_samples 24 there, 36 now; num_shards"):
+        S.generate_dataset(tmp_path / "a", make_fn, 36, SHARD, seed=0, config=cfg,
+                           progress=False)
+    assert S.manifest_differences({"config": {"voxel": 0.02, "cam": [320, 180]}},
+                                  {"config": {"voxel": 0.02, "cam": [160, 90]}}) == (
+        "config: cam 320, 180 there, 160, 90 now")
     with pytest.raises(S.DatasetError, match="expected shard_size"):
         S.generate_dataset(tmp_path / "b", lambda k, i: make_synthetic(k, 5), 24, SHARD, 0, cfg,
                            progress=False)

@@ -194,6 +194,26 @@ def split_scenes(scene_ids, seed: int, fractions=SPLIT_FRACTIONS) -> dict:
     return {name: sorted(int(i) for i in p) for name, p in zip(SPLITS, parts)}
 
 
+def manifest_differences(old: dict, new: dict) -> str:
+    """What differs between a manifest's arguments and new ones, in words: "n_samples 20 there,
+    30 now; config: situations 4 there, 2 now" ("" when they agree)."""
+    def value(v):
+        return ", ".join(str(x) for x in v) if isinstance(v, (list, tuple)) else str(v)
+
+    parts = []
+    for k in new:
+        a, b = old.get(k), new[k]
+        if a == b:
+            continue
+        if isinstance(a, dict) and isinstance(b, dict):
+            sub = "; ".join(f"{j} {value(a.get(j))} there, {value(b.get(j))} now"
+                            for j in sorted(set(a) | set(b)) if a.get(j) != b.get(j))
+            parts.append(f"{k}: {sub}")
+        else:
+            parts.append(f"{k} {value(a)} there, {value(b)} now")
+    return "; ".join(parts)
+
+
 def load_manifest(out_dir) -> dict:
     path = os.path.join(os.fspath(out_dir), MANIFEST)
     m = fileio.read_json(path, DatasetError, "dataset manifest")
@@ -297,10 +317,10 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
     done = {}
     if os.path.exists(os.path.join(out_dir, MANIFEST)):
         old = load_manifest(out_dir)
-        diff = [k for k in head if old.get(k) != head[k]]
+        diff = manifest_differences(old, head)
         if diff:
-            raise DatasetError(f"{out_dir} holds a dataset made with different {diff}; use a new "
-                               f"output directory or the original arguments")
+            raise DatasetError(f"{out_dir} holds a dataset made with other arguments ({diff}); "
+                               f"use a new output directory or the original arguments")
         for sh in old["shards"]:
             path = os.path.join(out_dir, sh["file"])
             if os.path.exists(path) and fileio.sha256_file(path) == sh["sha256"]:

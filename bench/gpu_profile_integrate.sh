@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One device call for the voxel integration (issue 7), each step under its own limit, all
+# One device call for the voxel integration, each step under its own limit, all
 # packed into $OUT/suite.tgz after every step (bench/gpu_lib.sh; ONLY="forms eval" picks steps):
 #   forms    the timing study at 1024 scenes of the diagnostics and Pallas candidates (FORMS=),
 #            labels checked against the shipped XLA form

@@ -1,7 +1,7 @@
 """Voxel integration (the rule of ``voxels.integrate_rt``, zero_is_free) as one Pallas Triton
 kernel for CUDA GPUs: projection, depth gather and label update in one pass over the grid.
 
-Why a kernel of its own (BENCHMARKS.md, issue 7): the flat one-pass kernel, which ran as fast
+Why a kernel of its own (BENCHMARKS.md): the flat one-pass kernel, which ran as fast
 as XLA's fused form on the H100, spends 125 SASS instructions a voxel (the flat index divided
 into (x, y, z), the centre rebuilt from it, a ten-operation round), which puts its issue bound
 at twice the memory floor. Here a program takes ``block`` consecutive

@@ -1,4 +1,4 @@
-"""Success under sensor noise (issue 10): method "ours" on N seeded scenes, noiseless and at the
+"""Success under sensor noise: method "ours" on N seeded scenes, noiseless and at the
 two SENSOR_PRESETS levels (robot/noise.py), every other setting the paper's (SensingConfig()).
 
 The scenes, prompts and episode keys are those of ``evaluate`` with the same seed, the same at

@@ -1,7 +1,7 @@
-"""Prompts parsed per second on CPU, trained spaCy pipeline vs the rule-based fallback (issue 3;
-paper §III-B). Target: >= 200 prompts/s with the trained pipeline, one prompt per call.
+"""Prompts parsed per second on CPU, trained spaCy pipeline vs the rule-based fallback
+(paper §III-B). Target: >= 200 prompts/s with the trained pipeline, one prompt per call.
 
-Measured per backend, side by side in one run (DESIGN §6): pipeline load time apart, a warm-up
+Measured per backend, side by side in one run (docs/DESIGN.md, "Benchmarks"): pipeline load time apart, a warm-up
 apart, then the median of ``--repeats`` passes over the same corpus of synthetic prompts
 (``make_prompt`` over random scenes), for
   single:       ``parse_prompt(text)`` one call per prompt (an interactive user);
@@ -103,7 +103,7 @@ def main(argv=None) -> dict:
         }
 
     data = {
-        "benchmark": "prompt parsing throughput (issue 3)", "device": "cpu",
+        "benchmark": "prompt parsing throughput", "device": "cpu",
         "cpu_count": os.cpu_count(), "platform": platform.platform(),
         "python": sys.version.split()[0], "jax": jax.__version__,
         "pipelines": backends.pipeline_info(), "prompts": len(texts), "scenes": args.scenes,

@@ -43,7 +43,7 @@ def mj_setup(scene, view, cam):
 def mjx_ray_setup(scene, view, cam):
     """The GPU reference a MuJoCo user would pick: jax.vmap(mjx.ray) over the pixel rays.
 
-    mjx.ray skips cylinders, so they become capsules of the same radius and length (DESIGN §5).
+    mjx.ray skips cylinders, so they become capsules of the same radius and length (docs/DESIGN.md, "Dependencies").
     """
     from mujoco import mjx
 

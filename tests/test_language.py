@@ -1,4 +1,4 @@
-"""Language-guided ROI (paper §III-B; issue 3): parsing, grounding, describe/make_prompt, ROI."""
+"""Language-guided ROI (paper §III-B): parsing, grounding, describe/make_prompt, ROI."""
 
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def corpus():
     return items
 
 
-# ---- the corpus (issue 3, "must show") -------------------------------------------------------
+# ---- the corpus -------------------------------------------------------------------------
 def _accuracy(corpus, backend):
     cmds = parse_prompts([c[2] for c in corpus], backend=backend, errors="return")
     wrong = []

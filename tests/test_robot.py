@@ -1,4 +1,4 @@
-"""The robot path (issue 10): the step-wise session, record / replay, the sensor model.
+"""The robot path: the step-wise session, record / replay, the sensor model.
 
 Small like test_pipeline: 4 cm voxels, an 80x45 camera, a tiny random ROI-ScoreNet and a small
 GMM-MPC budget; c_max 0.95 so that episodes use several viewpoints and removal phases.

@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # episode.py builds results from its records: it imports this
 
 @dataclass
 class EpisodeResult:
-    """One episode as the user sees it (DESIGN §2). Steps as in EpisodeRecord, n = n_steps.
+    """One episode as the user sees it (docs/DESIGN.md, "Data flow"). Steps as in EpisodeRecord, n = n_steps.
 
     success: coverage >= c_max within max_views viewpoints; objects_moved: removals (each also
     restored); unique_viewpoints: planned viewpoints (v0 excluded); coverage0: after v0;

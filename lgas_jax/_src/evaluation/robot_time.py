@@ -1,4 +1,4 @@
-"""Modelled robot execution time of an episode (issue 5: camera moves, pick-and-place, restores).
+"""Modelled robot execution time of an episode (camera moves, pick-and-place, restores).
 
 The paper's Table I reports wall time on a real Franka arm with RRT-Connect; we have no robot,
 so robot time is modelled with constants of a Franka-like arm carrying the camera in hand at a

@@ -1,4 +1,4 @@
-"""Pinhole camera, viewpoints and rays (DESIGN §3: OpenCV camera frame, roll-free look-at)."""
+"""Pinhole camera, viewpoints and rays (docs/DESIGN.md, "Conventions": OpenCV camera frame, roll-free look-at)."""
 
 from __future__ import annotations
 

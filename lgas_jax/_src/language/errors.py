@@ -1,4 +1,4 @@
-"""The one error type of the language front end (paper §III-B; DESIGN §7)."""
+"""The one error type of the language front end (paper §III-B; docs/DESIGN.md, "Reliability")."""
 
 from __future__ import annotations
 

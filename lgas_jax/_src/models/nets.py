@@ -1,4 +1,4 @@
-"""ROI-ScoreNet (paper §III-C) and the predecessor's whole-scene ScoreNet (DESIGN §4), flax.linen.
+"""ROI-ScoreNet (paper §III-C) and the predecessor's whole-scene ScoreNet (docs/DESIGN.md, "Numbers from the paper and its predecessor"), flax.linen.
 
 Both predict the coverage ĉ ∈ [0, 1] that observing a viewpoint would reach from belief S^t:
 

@@ -1,6 +1,6 @@
 """A robot's RGB-D frame at the session's edge: intrinsics, and the checks every frame passes.
 
-Conventions (DESIGN §3): world frame metres, +z up; camera frame OpenCV (x right, y down,
+Conventions (docs/DESIGN.md, "Conventions"): world frame metres, +z up; camera frame OpenCV (x right, y down,
 z forward); a pose is the 4x4 camera-to-world transform [R p; 0 0 0 1], R's columns the camera
 axes in the world frame, p the optical centre. Depth is z-depth along the optical axis, uint16
 millimetres or float metres, 0 = invalid (no return). Instance masks are either an (H, W)

@@ -1,4 +1,4 @@
-"""A step-wise sensing session for a robot loop that owns no simulator (issue 10, paper §V-B).
+"""A step-wise sensing session for a robot loop that owns no simulator (paper §V-B).
 
 The robot drives; the session holds the belief S^t, the ROI and the last frame, and answers:
 

@@ -1,4 +1,4 @@
-"""Atomic, checksummed, byte-deterministic file writes (DESIGN §7).
+"""Atomic, checksummed, byte-deterministic file writes (docs/DESIGN.md, "Reliability").
 
 Datasets and checkpoints must survive a kill at any point and a resumed run must produce the same
 bytes as an uninterrupted one, so every write goes to a temp file in the target directory, is

@@ -2,7 +2,7 @@
 
 The MJX model has fixed slots: body/geom ``obj_k`` with a free joint, of the slot's static
 type. Per scene, the batched fields carry sizes, colours and shelf placement; ``qpos`` carries
-the object poses. Collision: MJX-JAX has no cylinder-box contact (DESIGN §5), so the shelf
+the object poses. Collision: MJX-JAX has no cylinder-box contact (docs/DESIGN.md, "Dependencies"), so the shelf
 collides as five inward-facing planes (cylinder-plane is implemented; the boxes stay for rays
 with contype 0), and box-cylinder object pairs are filtered out by contype/conaffinity bits.
 Objects start at rest with gaps between them, so such pairs rarely touch during a settle;

@@ -1,4 +1,4 @@
-"""A RealSense-like sensor model for the simulator's frames (issue 10: testing the robot path).
+"""A RealSense-like sensor model for the simulator's frames (to test the robot path).
 
 ``apply_sensor_noise(key, render, noise)`` turns a perfect ``Render`` into what a stereo depth
 camera and an instance segmenter would report, in this order:
@@ -9,7 +9,7 @@ camera and an instance segmenter would report, in this order:
    probability ``edge_dropout`` it reads 0;
 2. depth noise growing with distance: z + sigma(z) * N(0, 1) with sigma(z) = a * z^2, the
    stereo error model RMS = z^2 * subpixel / (f * baseline). With the D435-like f = 910 px
-   (DESIGN §4), its 50 mm baseline and Intel's typical 0.08 px subpixel accuracy,
+   (docs/DESIGN.md, "Numbers from the paper and its predecessor"), its 50 mm baseline and Intel's typical 0.08 px subpixel accuracy,
    a = 0.08 / (910 * 0.050) = 0.0018 1/m: 1.8 mm at 1 m, 0.5 mm at the shelf's 0.5 m;
 3. quantisation to ``depth_step`` (1 mm: what a uint16 millimetre image holds), computed as
    round(z / step) * step, so that it equals a uint16 mm image converted back (mm * 0.001);

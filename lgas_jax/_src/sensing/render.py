@@ -1,4 +1,4 @@
-"""Depth, segmentation and shaded colour images of a shelf scene (DESIGN §2).
+"""Depth, segmentation and shaded colour images of a shelf scene (docs/DESIGN.md, "Data flow").
 
 Pure-JAX analytic ray casting over the five shelf boards and the object slots. Object slots are
 grouped by their static primitive type, so each ray meets each primitive exactly once

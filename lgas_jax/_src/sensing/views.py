@@ -1,6 +1,6 @@
 """Viewpoints: the initial overview (Alg. 2, line 2), the search box and feasibility.
 
-A viewpoint is 6 numbers: camera position p then look-at point f, world frame (DESIGN §3).
+A viewpoint is 6 numbers: camera position p then look-at point f, world frame (docs/DESIGN.md, "Conventions").
 Feasible: p in front of the shelf opening or in observed free space inside the shelf (with a
 voxel of clearance), f inside the interior, p within arm reach, and f not too close to p.
 """

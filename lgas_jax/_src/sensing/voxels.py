@@ -1,6 +1,6 @@
 """Voxel belief of the shelf interior, voxel-centric integration and ROI coverage (eq. 1).
 
-Labels (DESIGN §3): -1 outside this shelf's interior, 0 unknown, 1 observed free,
+Labels (docs/DESIGN.md, "Voxel belief"): -1 outside this shelf's interior, 0 unknown, 1 observed free,
 2 observed occupied. The grid is anchored at the interior's front-bottom-centre, sized for the
 largest shelf; smaller shelves mark the rest -1. Axis order (x depth, y width, z height).
 """

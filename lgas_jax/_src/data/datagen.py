@@ -19,6 +19,7 @@ import numpy as np
 from flax import struct
 
 from lgas_jax._src.runtime import distributed
+from lgas_jax._src.runtime.checks import check_int, check_number
 from lgas_jax._src.geometry.camera import CameraConfig
 from lgas_jax._src.language.roi import roi_box, roi_mask, roi_nonempty
 from lgas_jax._src.data.samples import Samples
@@ -52,15 +53,10 @@ class SampleConfig:
 
     def __post_init__(self):
         for name in ("situations", "views_per_situation"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ValueError(f"SampleConfig.{name} must be a positive integer, got {v!r}")
+            check_int("SampleConfig", name, getattr(self, name), 1)
         for name in ("max_history", "max_removed"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 0:
-                raise ValueError(f"SampleConfig.{name} must be a non-negative integer, got {v!r}")
-        if not 0.0 <= self.roi_focus <= 1.0:
-            raise ValueError(f"SampleConfig.roi_focus must be in [0, 1], got {self.roi_focus!r}")
+            check_int("SampleConfig", name, getattr(self, name), 0)
+        check_number("SampleConfig", "roi_focus", self.roi_focus, 0.0, 1.0)
 
     @property
     def per_scene(self) -> int:

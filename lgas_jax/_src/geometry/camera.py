@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src.runtime.checks import check_int, check_number
+
 WORLD_UP = (0.0, 0.0, 1.0)
 
 
@@ -27,14 +29,10 @@ class CameraConfig:
 
     def __post_init__(self):
         for name in ("width", "height"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 2 or v > 8192:
-                raise ValueError(f"CameraConfig.{name} must be an integer in [2, 8192], got {v!r}")
-        if not (isinstance(self.hfov_deg, (int, float)) and 1.0 <= self.hfov_deg <= 170.0):
-            raise ValueError(f"CameraConfig.hfov_deg must be in [1, 170], got {self.hfov_deg!r}")
-        if not (isinstance(self.max_depth, (int, float)) and 0 < self.max_depth < 1e3):
-            raise ValueError(f"CameraConfig.max_depth must be in (0, 1000) m, got "
-                             f"{self.max_depth!r}")
+            check_int("CameraConfig", name, getattr(self, name), 2, 8192, unit="pixels")
+        check_number("CameraConfig", "hfov_deg", self.hfov_deg, 1.0, 170.0, unit="degrees")
+        check_number("CameraConfig", "max_depth", self.max_depth, 0, 1e3, lo_open=True,
+                     hi_open=True, unit="m")
 
     @property
     def fx(self) -> float:

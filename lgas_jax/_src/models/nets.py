@@ -37,14 +37,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from lgas_jax._src.runtime.checks import check_int, check_ints, check_number
+
 ONE_HOT_LABELS = (0, 1, 2)  # unknown, free, occupied: the one-hot channels
-
-
-def _positive_ints(name, v, n=None):
-    if (not isinstance(v, tuple) or (n is not None and len(v) != n) or not v
-            or not all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in v)):
-        raise ValueError(f"NetConfig.{name} must be a tuple of positive ints"
-                         f"{'' if n is None else f' of length {n}'}, got {v!r}")
 
 
 @struct.dataclass
@@ -67,16 +62,14 @@ class NetConfig:
     bn_momentum: float = struct.field(pytree_node=False, default=0.9)
 
     def __post_init__(self):
-        _positive_ints("grid_shape", self.grid_shape, 3)
+        check_ints("NetConfig", "grid_shape", self.grid_shape, 3)
         for name in ("channels", "pose_hidden", "head_hidden"):
-            _positive_ints(name, getattr(self, name))
+            check_ints("NetConfig", name, getattr(self, name))
         for name in ("kernel", "latent_channels", "latent"):
-            _positive_ints(name, (getattr(self, name),))
-        if not (isinstance(self.voxel, (int, float)) and math.isfinite(self.voxel)
-                and self.voxel > 0):
-            raise ValueError(f"NetConfig.voxel must be a positive length, got {self.voxel!r}")
-        if not 0.0 < self.bn_momentum < 1.0:
-            raise ValueError(f"NetConfig.bn_momentum must be in (0, 1), got {self.bn_momentum!r}")
+            check_int("NetConfig", name, getattr(self, name), 1)
+        check_number("NetConfig", "voxel", self.voxel, 0, lo_open=True, unit="m")
+        check_number("NetConfig", "bn_momentum", self.bn_momentum, 0.0, 1.0, lo_open=True,
+                     hi_open=True)
 
     @property
     def extent(self) -> tuple:

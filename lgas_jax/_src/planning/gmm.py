@@ -35,6 +35,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from lgas_jax._src.runtime.checks import check_int, check_number
+
 _ALIVE = 1e-3  # summed responsibility below which a component "got no elites"
 
 
@@ -59,9 +61,7 @@ class MPCConfig:
     def __post_init__(self):
         for name, lo in (("num_uniform", 1), ("num_components", 1), ("iterations", 0),
                          ("num_samples", 1), ("num_elites", 1)):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not lo <= v <= 10**7:
-                raise ValueError(f"MPCConfig.{name} must be an integer in [{lo}, 1e7], got {v!r}")
+            check_int("MPCConfig", name, getattr(self, name), lo, 10**7)
         if self.num_components > self.num_uniform:
             raise ValueError(f"MPCConfig.num_components ({self.num_components}) must not exceed "
                              f"num_uniform ({self.num_uniform}): centroids are uniform samples")
@@ -70,11 +70,8 @@ class MPCConfig:
                              f"num_samples ({self.num_samples}) or num_uniform "
                              f"({self.num_uniform})")
         for name in ("init_sigma", "min_sigma"):
-            v = getattr(self, name)
-            if (not isinstance(v, (int, float, np.floating)) or isinstance(v, bool)
-                    or not math.isfinite(v) or not 0 < v <= 10):
-                raise ValueError(f"MPCConfig.{name} must be a finite fraction in (0, 10], got "
-                                 f"{v!r}")
+            check_number("MPCConfig", name, getattr(self, name), 0, 10, lo_open=True,
+                         unit="(a fraction of the box width)")
         if self.min_sigma > self.init_sigma:
             raise ValueError(f"MPCConfig.min_sigma ({self.min_sigma}) must not exceed init_sigma "
                              f"({self.init_sigma})")

@@ -9,13 +9,13 @@ integer label image (object id >= 0, negative = no object) or a mapping {id: (H,
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
 from flax import struct
 
 from lgas_jax._src.geometry.camera import CameraConfig
+from lgas_jax._src.runtime.checks import check_int, check_number
 
 MAX_DEPTH_M = 50.0  # a float depth beyond it is taken for millimetres passed as metres
 ORTHO_TOL = 1e-4  # |R^T R - I| allowed: float32 poses from a robot's kinematics are ~1e-7
@@ -45,15 +45,10 @@ class Intrinsics:
 
     def __post_init__(self):
         for name in ("width", "height"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not 2 <= v <= 8192:
-                raise FrameError(f"Intrinsics.{name} must be an integer in [2, 8192] pixels, got "
-                                 f"{v!r}")
+            check_int("Intrinsics", name, getattr(self, name), 2, 8192, unit="pixels",
+                      error=FrameError)
         for name in ("fx", "fy", "cx", "cy"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float, np.floating, np.integer)) or isinstance(v, bool) \
-                    or not math.isfinite(v):
-                raise FrameError(f"Intrinsics.{name} must be a finite number, got {v!r}")
+            check_number("Intrinsics", name, getattr(self, name), error=FrameError)
         if self.fx <= 0 or self.fy <= 0:
             raise FrameError(f"Intrinsics: focal lengths must be positive, got fx={self.fx}, "
                              f"fy={self.fy}")

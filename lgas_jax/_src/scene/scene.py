@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from lgas_jax._src.runtime.checks import check_number
 from lgas_jax._src.scene import catalog
 from lgas_jax._src.scene.catalog import BOX, CAPSULE, CYLINDER, SPHERE
 
@@ -76,15 +77,12 @@ class SceneConfig:
         if self.num_objects[1] > len(self.slot_types):
             raise ValueError(f"SceneConfig.num_objects: max {self.num_objects[1]} is more than the "
                              f"{len(self.slot_types)} object slots (slot_types)")
-        if not (math.isfinite(self.board) and 0 < self.board < 0.2):
-            raise ValueError(f"SceneConfig.board must be in (0, 0.2) m, got {self.board!r}")
-        if not (0.0 <= self.lying_prob <= 1.0):
-            raise ValueError(f"SceneConfig.lying_prob must be in [0, 1], got {self.lying_prob!r}")
-        if not (math.isfinite(self.large_weight) and self.large_weight > 0):
-            raise ValueError(f"SceneConfig.large_weight must be positive, got {self.large_weight!r}")
-        if not (0.0 < self.front_fraction <= 1.0):
-            raise ValueError(f"SceneConfig.front_fraction must be in (0, 1], got "
-                             f"{self.front_fraction!r}")
+        check_number("SceneConfig", "board", self.board, 0, 0.2, lo_open=True, hi_open=True,
+                     unit="m")
+        check_number("SceneConfig", "lying_prob", self.lying_prob, 0.0, 1.0)
+        check_number("SceneConfig", "large_weight", self.large_weight, 0, lo_open=True)
+        check_number("SceneConfig", "front_fraction", self.front_fraction, 0.0, 1.0,
+                     lo_open=True)
         if self.shelf_height[0] < 0.2:
             raise ValueError("SceneConfig.shelf_height: min must be at least 0.2 m so that every "
                              f"catalog item fits lying down, got {self.shelf_height!r}")

@@ -26,22 +26,18 @@ recording that re-renders its frames draw the same noise.
 
 from __future__ import annotations
 
-import math
 
 import jax
 import jax.numpy as jnp
 from flax import struct
+
+from lgas_jax._src.runtime.checks import check_int, check_number
 
 from lgas_jax._src.sensing.render import Render
 
 SEG_UNLABELLED = -3  # an object pixel the segmenter left out (eroded border)
 _NOISE_STREAM = 0x5E450  # folds the episode key into the sensor's own stream
 REALSENSE_A = 0.0018  # 1/m, see the module doc
-
-
-def _prob(name, v):
-    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
-        raise ValueError(f"SensorNoise.{name} must be a probability in [0, 1], got {v!r}")
 
 
 @struct.dataclass
@@ -62,18 +58,9 @@ class SensorNoise:
     mask_erosion: int = struct.field(pytree_node=False, default=0)
 
     def __post_init__(self):
-        for name in ("depth_a", "depth_step", "edge_jump"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                    and 0.0 <= v <= 1.0):
-                raise ValueError(f"SensorNoise.{name} must be a finite number in [0, 1], got "
-                                 f"{v!r}")
-        _prob("dropout", self.dropout)
-        _prob("edge_dropout", self.edge_dropout)
-        e = self.mask_erosion
-        if not isinstance(e, int) or isinstance(e, bool) or not 0 <= e <= 8:
-            raise ValueError(f"SensorNoise.mask_erosion must be an integer in [0, 8] pixels, "
-                             f"got {e!r}")
+        for name in ("depth_a", "depth_step", "edge_jump", "dropout", "edge_dropout"):
+            check_number("SensorNoise", name, getattr(self, name), 0.0, 1.0)
+        check_int("SensorNoise", "mask_erosion", self.mask_erosion, 0, 8, unit="pixels")
 
     def to_dict(self) -> dict:
         return dict(depth_a=self.depth_a, depth_step=self.depth_step, dropout=self.dropout,

@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lgas_jax._src.geometry.camera import CameraConfig, look_at_rotation
+from lgas_jax._src.runtime.checks import check_number, is_number
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.sensing.labels import FREE, OCCUPIED, OUTSIDE, UNKNOWN  # noqa: F401 (re-exported)
 
@@ -28,12 +29,9 @@ class GridConfig:
     extent: tuple = struct.field(pytree_node=False, default=(1.00, 1.40, 0.40))
 
     def __post_init__(self):
-        if not (isinstance(self.voxel, (int, float)) and math.isfinite(self.voxel)
-                and 0.002 <= self.voxel <= 0.2):
-            raise ValueError(f"GridConfig.voxel must be in [0.002, 0.2] m, got {self.voxel!r}")
+        check_number("GridConfig", "voxel", self.voxel, 0.002, 0.2, unit="m")
         if (not isinstance(self.extent, tuple) or len(self.extent) != 3
-                or not all(isinstance(e, (int, float)) and math.isfinite(e) and e > 0
-                           for e in self.extent)):
+                or not all(is_number(e) and e > 0 for e in self.extent)):
             raise ValueError(f"GridConfig.extent must be three positive lengths, got "
                              f"{self.extent!r}")
         if math.prod(self.shape) > 64_000_000:

@@ -58,6 +58,46 @@ def recorded(scenes, roi_net, tmp_path_factory):
     return out
 
 
+def _futile_at(rec, s, cfg) -> set:
+    """NumPy re-check of the futile-removal rule at frame s of a recording: objects whose
+    latest removal (before frame s) from a viewpoint near frame s's gained too little."""
+    last = {}
+    for i in range(1, s + 1):
+        if rec.removed[i] >= 0:
+            last[int(rec.removed[i])] = (rec.view[i], np.float32(rec.coverage[i])
+                                         - np.float32(rec.coverage[i - 1]))
+    v = np.asarray(rec.view[s], np.float64)
+    out = set()
+    for k, (u, gain) in last.items():
+        u = np.asarray(u, np.float64)
+        d0, d1 = v[3:] - v[:3], u[3:] - u[:3]
+        cos = d0 @ d1 / (np.linalg.norm(d0) * np.linalg.norm(d1))
+        if (gain < cfg.min_removal_gain and np.linalg.norm(v[:3] - u[:3]) < cfg.near_view_radius
+                and cos > np.cos(np.deg2rad(cfg.near_view_angle_deg))):
+            out.add(k)
+    return out
+
+
+def test_session_leaves_out_futile_removals(recorded, roi_net):
+    """A session that counts every removal as futile everywhere (gain threshold 1, any
+    viewpoint near) never offers an object it saw removed again; with the rule off the order
+    is the plain eq. (4) heap."""
+    offered_again = 0
+    for sc, key, cfg, res, rec in recorded[:2]:
+        strict = rec.sensing_config().replace(min_removal_gain=1.0, near_view_radius=2.0,
+                                              near_view_angle_deg=180.0)
+        rp_strict = replay(rec, cfg=strict)
+        rp_off = replay(rec, cfg=rec.sensing_config().replace(min_removal_gain=0.0))
+        gone = set()
+        for s in range(1, rec.num_frames):
+            if rec.removed[s] >= 0:
+                gone.add(int(rec.removed[s]))
+            assert not gone & set(rp_strict.blocking[s]), (s, gone, rp_strict.blocking[s])
+            assert set(rp_strict.blocking[s]) <= set(rp_off.blocking[s])
+            offered_again += len(gone & set(rp_off.blocking[s]))
+    assert offered_again > 0  # the rule had something to leave out
+
+
 def test_replay_equals_the_simulated_episode_step_by_step(recorded, roi_net):
     removals = 0
     for sc, key, cfg, res, rec in recorded:
@@ -78,6 +118,7 @@ def test_replay_equals_the_simulated_episode_step_by_step(recorded, roi_net):
                                  jnp.asarray(rec.view[s]), CAM, state, res.roi.box,
                                  sc.num_slots)
             vis = np.asarray(info.points) >= cfg.min_visible_points
+            vis &= ~np.isin(np.arange(sc.num_slots), list(_futile_at(rec, s, cfg)))
             want = lg.blocking_order(np.where(vis, np.asarray(info.blocking), 0.0),
                                      cfg.min_block_score)
             assert rp.blocking[s] == want.tolist(), (s, rp.blocking[s], want)

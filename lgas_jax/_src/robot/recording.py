@@ -37,7 +37,10 @@ from lgas_jax._src.sensing.voxels import GridConfig
 
 FORMAT = "lgas-recording-1"
 _SETTINGS = ("c_max", "max_views", "max_removals_per_view", "min_block_score",
-             "min_visible_points", "integrate_overview")
+             "min_visible_points", "integrate_overview", "min_removal_gain", "near_view_radius",
+             "near_view_angle_deg")
+# a recording from before the futile-removal rule was made without it
+_SETTINGS_BEFORE = {"min_removal_gain": 0.0}
 
 
 class RecordingError(ValueError):
@@ -84,7 +87,8 @@ class Recording:
         """A SensingConfig with the recorded run's thresholds and grid (planner defaults)."""
         s = self.settings
         grid = GridConfig(voxel=float(s["voxel"]), extent=tuple(s["grid_extent"]))
-        return SensingConfig(grid=grid, **{k: s[k] for k in _SETTINGS})
+        return SensingConfig(grid=grid, **{k: s[k] for k in _SETTINGS if k in s},
+                             **{k: v for k, v in _SETTINGS_BEFORE.items() if k not in s})
 
 
 def detection_label(item: catalog.Item, color: str) -> str:

@@ -11,6 +11,11 @@ The robot drives; the session holds the belief S^t, the ROI and the last frame, 
         s.integrate(depth, masks, pose)                          # line 8
         for obj in s.blocking_order(): ...                       # lines 9-16, eq. (4)
 
+An object that vanished between two frames from the same pose was removed; what coverage that
+frame gained is remembered, and ``blocking_order`` leaves out an object whose latest removal,
+from a viewpoint near the last frame's, gained less than cfg.min_removal_gain (the simulated
+episode's futile-removal rule, ``episode.futile_removals``).
+
 It runs the simulator pipeline's own pieces: the belief update is ``voxels.integrate_rt`` (the
 rule of ``integrate``), the object points ``blocking.object_points_rt``, the scores
 ``blocking_scores`` and ``blocking_order`` with the SensingConfig's thresholds, the plan
@@ -35,11 +40,18 @@ from lgas_jax._src.geometry.camera import camera_pose
 from lgas_jax._src.language import PromptError, Roi, parse_prompt, roi_box, roi_mask
 from lgas_jax._src.language.labels import ground_labels, labels_vocabulary
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.planning.episode import plan_viewpoint
+from lgas_jax._src.planning.episode import futile_removals, plan_viewpoint
 from lgas_jax._src.planning.scorers import Scorer
 from lgas_jax._src.robot import detections as det_lib
 from lgas_jax._src.robot.frames import Frame, Intrinsics, SessionError, check_frame
 from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate_rt
+
+
+def _pose_view(pose) -> np.ndarray:
+    """(6,) float32 viewpoint of a camera-to-world pose: its position and a point 1 m along the
+    optical axis (the revisit and near-view tests read position and direction only)."""
+    pose = np.asarray(pose, np.float32)
+    return np.concatenate([pose[:3, 3], pose[:3, 3] + pose[:3, 2]])
 
 
 @struct.dataclass
@@ -137,6 +149,8 @@ class SensingSession:
         self._roi: Roi | None = None
         self._command = None
         self._detections: tuple = ()
+        self._coverages: list = []  # after each frame (None before a prompt)
+        self._removals: dict = {}  # object id -> (viewpoint (6,), coverage gained), latest
         self.last_plan_score: float | None = None
 
     @staticmethod
@@ -235,8 +249,16 @@ class SensingSession:
         if f.ids.size:
             pts, obj = self._frame_points(f)
             extents = det_lib.update_extents(extents, pts, obj, f.ids)
+        prev = self._frames[-1] if self._frames else None
         self._state, self._extents, self._frames = state, extents, self._frames + (f,)
-        return self.coverage
+        cov = self.coverage
+        if prev is not None and np.array_equal(prev.pose, f.pose) and cov is not None \
+                and self._coverages[-1] is not None:  # same pose, objects gone: removed
+            gain = np.float32(cov) - np.float32(self._coverages[-1])  # as the episode's
+            for k in set(prev.ids.tolist()) - set(f.ids.tolist()):
+                self._removals[int(k)] = (_pose_view(f.pose), gain)
+        self._coverages.append(cov)
+        return cov
 
     def _frame_points(self, f: Frame):
         rot, pos = jnp.asarray(f.pose[:3, :3]), jnp.asarray(f.pose[:3, 3])
@@ -266,6 +288,9 @@ class SensingSession:
                               "empty_roi", candidates=[anchor])
         self._roi = Roi(box=box, mask=mask, anchor=int(anchor), direction=cmd.direction)
         self._command, self._detections = cmd, dets
+        self._removals = {}  # the gains were of the old ROI
+        if self._coverages:
+            self._coverages[-1] = self.coverage
         return self._roi
 
     def blocking_scores(self) -> dict:
@@ -285,12 +310,26 @@ class SensingSession:
     def blocking_order(self) -> list:
         """Object ids of the last frame to remove, most blocking first (Alg. 2 lines 9 / 15:
         the max heap of eq. 4): those with at least cfg.min_visible_points points and a score
-        above cfg.min_block_score, ties to the lower id. Empty: nothing blocks the ROI."""
+        above cfg.min_block_score, ties to the lower id, less the futile ones (module doc).
+        Empty: nothing blocks the ROI."""
         sc = self.blocking_scores()
         ids = sorted(sc)
-        s = np.asarray([sc[k][0] if sc[k][1] >= self._cfg.min_visible_points else 0.0
-                        for k in ids], np.float32)
+        futile = self._futile(ids)
+        s = np.asarray([sc[k][0] if sc[k][1] >= self._cfg.min_visible_points and not bad
+                        else 0.0 for k, bad in zip(ids, futile)], np.float32)
         return [ids[i] for i in blocking_order(s, self._cfg.min_block_score)]
+
+    def _futile(self, ids) -> list:
+        """Per id: its latest removal, near the last frame's viewpoint, gained too little."""
+        known = [k for k in ids if k in self._removals]
+        if not known:
+            return [False] * len(ids)
+        views = jnp.asarray(np.stack([self._removals[k][0] for k in known]))
+        gains = jnp.asarray(np.asarray([self._removals[k][1] for k in known], np.float32))
+        bad = np.asarray(futile_removals(jnp.asarray(_pose_view(self._frames[-1].pose)), views,
+                                         gains, self._cfg))
+        flag = dict(zip(known, bad.tolist()))
+        return [flag.get(k, False) for k in ids]
 
     def _visited(self):
         """(capacity, 6) viewpoints of the distinct frame poses so far (camera position, a
@@ -303,7 +342,7 @@ class SensingSession:
         cap = max(16, 1 << max(len(poses) - 1, 0).bit_length())
         out = np.zeros((cap, 6), np.float32)
         for i, q in enumerate(poses):
-            out[i] = np.concatenate([q[:3, 3], q[:3, 3] + q[:3, 2]])
+            out[i] = _pose_view(q)
         return jnp.asarray(out), jnp.int32(len(poses))
 
     def _last_frame(self) -> Frame:

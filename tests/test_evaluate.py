@@ -48,6 +48,12 @@ def test_rows_and_episodes(result):
         assert row["objects_moved_mean"] == pytest.approx(np.mean([e["objects_moved"]
                                                                    for e in eps]))
         assert row["viewpoints_std"] == pytest.approx(np.std([e["viewpoints"] for e in eps]))
+        assert row["distinct_objects_moved_mean"] == pytest.approx(
+            np.mean([e["distinct_objects_moved"] for e in eps]))
+        for e in eps:  # removals per viewpoint, "|"-separated: distinct = the set of slots
+            slots = [int(k) for k in e["removed"].replace("|", " ").split()]
+            assert e["objects_moved"] == len(slots)
+            assert e["distinct_objects_moved"] == len(set(slots))
         for e in eps:
             assert e["total_s"] == pytest.approx(e["planning_s"] + e["robot_s"])
             assert e["planning_s"] > 0 and e["viewpoints"] <= CFG.max_views
@@ -140,6 +146,10 @@ def test_write_results(result, tmp_path):
     md = (tmp_path / "table.md").read_text()
     assert md.startswith("Command: `lgas evaluate --n-scenes 3`")
     assert "| ours |" in md and "2.69±1.72" in md and "| Random |" in md
+    header = next(ln for ln in md.splitlines() if ln.startswith("| Method"))
+    assert "| # Obj-moved | # Distinct obj. | # Viewpoints |" in header
+    ours = next(ln for ln in md.splitlines() if ln.startswith("| ours |"))
+    assert ours.count("|") == header.count("|")
     rows = list(csv.DictReader(open(tmp_path / "table.csv")))
     assert [r["method"] for r in rows] == ["ours", "Random"]
     assert len(list(csv.DictReader(open(tmp_path / "episodes.csv")))) == 6

@@ -222,8 +222,8 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         rec = rec.replace(views=rec.views.at[vi].set(view),
                           plan_score=rec.plan_score.at[vi].set(score))
 
-        # objects whose removal from a nearby viewpoint gained nothing stay (futile_removals)
-        keep = futile_removals(view, last_view, last_gain, cfg)
+        # objects whose removal from a nearby viewpoint gained nothing stay in place
+        futile = futile_removals(view, last_view, last_gain, cfg)
 
         # One loop for line 8 and the removal phase (lines 9-16), so the program holds one
         # copy of the renderer and the frame summary: pass i = 0 observes v with every object
@@ -243,7 +243,7 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
             last = (last_view.at[at].set(view, mode="drop"),
                     last_gain.at[at].set(cov - cov_before, mode="drop"))
             slot, found = choose(jax.random.fold_in(k_rm, i), info,
-                                 active & ~keep)  # lines 9, 15
+                                 active & ~futile)  # lines 9, 15
             return state, cov, active, slot, found, i + 1, rec, last
 
         state, cov, _, _, _, passes, rec, last = jax.lax.while_loop(

@@ -170,7 +170,8 @@ def _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, me
         jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
     count = precompile_count(jobs, options)
     bar = progress_bar(total=count, desc=f"compiling {count} episode programs of "
-                       f"{len(chosen)} methods", unit="program", enabled=progress and count > 0)
+                       f"{len(chosen)} methods", unit="program", enabled=progress and count > 0,
+                       bar_format="{desc}: {n_fmt}/{total_fmt} ready [{elapsed}{postfix}]")
     tick = contextlib.ExitStack()
     tick.enter_context(ticking(bar))
     tick.callback(bar.close)

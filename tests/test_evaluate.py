@@ -249,6 +249,7 @@ def test_precompile_progress_names_programs(monkeypatch):
     the program being traced and those compiling, by the methods that share them."""
     import collections
     import threading
+    import time
 
     from lgas_jax._src.evaluation import runner
 
@@ -284,6 +285,11 @@ def test_precompile_progress_names_programs(monkeypatch):
     assert bar.postfixes[0] == "tracing ours/RS-RB"  # longest compile first, shared by two
     assert bar.postfixes[-1] == "compiling ours/RS-RB, IG, S-VB" and bar.n == 0
     gate.set()
+    for _ in range(100):  # counted as each compile ends, before anyone waits for it
+        if bar.n == 3:
+            break
+        time.sleep(0.05)
+    assert bar.n == 3
     wait()
     assert bar.n == 3 and bar.postfixes[-1] == ""
     assert runner.precompile_count(jobs) == 0

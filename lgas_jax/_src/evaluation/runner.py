@@ -117,8 +117,8 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
     programs and names, in its postfix, the one being traced and those compiling.
     """
     import os
-    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor
-    from concurrent.futures import wait as wait_any
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
 
     seconds, first, names = [0.0] * len(jobs), {}, {}
     for i, job in enumerate(jobs):  # the first job of each program not compiled yet
@@ -130,15 +130,30 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
         return lambda: seconds
     name = {sig: "/".join(n) for sig, n in names.items()}  # methods sharing one program
 
+    shown = threading.Lock()  # workers' callbacks show too: the last one shows the end
+
     def show(tracing=None):
         if bar is not None:
-            busy = [name[sig] for _, sig, _, fut in futures if not fut.done()]
-            bar.set_postfix_str("; ".join(([f"tracing {tracing}"] if tracing else [])
-                                          + ([f"compiling {', '.join(busy)}"] if busy else [])))
+            with shown:
+                busy = [name[sig] for _, sig, _, fut in futures if not fut.done()]
+                bar.set_postfix_str("; ".join(([f"tracing {tracing}"] if tracing else [])
+                                              + ([f"compiling {', '.join(busy)}"] if busy
+                                                 else [])))
 
     def build(lowered):
         t0 = time.perf_counter()
         return lowered.compile(compiler_options=options), time.perf_counter() - t0
+
+    lock, counted = threading.Lock(), set()
+
+    def count(i):  # once per program, when it is ready (a worker's callback or wait())
+        with lock:
+            if i in counted:
+                return
+            counted.add(i)
+        if bar is not None:
+            bar.update(1)
+            show()
 
     pool = ThreadPoolExecutor(max_workers=workers or min(len(first), os.cpu_count() or 1))
     futures = []
@@ -149,26 +164,19 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
             show(tracing=name[sig])
             t0 = time.perf_counter()
             lowered = _lower(*jobs[i])
-            futures.append((i, sig, time.perf_counter() - t0, pool.submit(build, lowered)))
+            fut = pool.submit(build, lowered)
+            futures.append((i, sig, time.perf_counter() - t0, fut))
+            fut.add_done_callback(lambda _, i=i: count(i))
         show()
     finally:
         pool.shutdown(wait=False)  # the submitted compiles run on; wait() collects them
 
     def wait() -> list[float]:
-        counted = set()
-        while True:  # as they finish, so that the bar counts each program when it is ready
-            for i, sig, lower_s, fut in futures:
-                if fut.done() and i not in counted:
-                    _COMPILED[sig], compile_s = fut.result()
-                    seconds[i] = lower_s + compile_s
-                    counted.add(i)
-                    if bar is not None:
-                        bar.update(1)
-                    show()
-            pending = [f for i, _, _, f in futures if i not in counted]
-            if not pending:
-                return seconds
-            wait_any(pending, return_when=FIRST_COMPLETED)
+        for i, sig, lower_s, fut in futures:
+            _COMPILED[sig], compile_s = fut.result()
+            seconds[i] = lower_s + compile_s
+            count(i)
+        return seconds
 
     return wait
 

@@ -184,7 +184,11 @@ def density_figure(res, n_bins: int = 4):
         color = f"C{j % 10}"
         style = dict(marker=_MARKERS[j % len(_MARKERS)], ls=_DASHES[j % len(_DASHES)],
                      color=color, ms=6, lw=1.4)
-        axes[0].bar(x, mean("success", 100.0), width * 0.9, color=color)
+        sr = mean("success", 100.0)
+        axes[0].bar(x, sr, width * 0.9, color=color)
+        for xk, v in zip(x, sr):  # a 0% bar has no height: say so, it is not missing
+            if v == 0:
+                axes[0].text(xk, 1.0, "0", ha="center", va="bottom", fontsize=7, color=color)
         for ax, col in zip(axes[1:], ("objects_moved", "viewpoints")):
             ax.plot(x, mean(col), alpha=0.9, **style)
         handles.append(Line2D([], [], label=name, **style))  # one key for bars and lines

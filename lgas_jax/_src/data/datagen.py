@@ -227,9 +227,17 @@ def make_samples(key, n: int, cfg: SampleConfig | None = None, scene_offset: int
                    scene_id=scene_id[:n], origin=rep(origin)[:n].astype(np.float32))
 
 
+def min_samples(cfg: SampleConfig) -> int:
+    """The fewest samples whose dataset splits by scene: one whole scene per split."""
+    from lgas_jax._src.data.samples import SPLITS
+
+    return len(SPLITS) * cfg.per_scene
+
+
 def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = None,
              shard_size: int = 500, batch_scenes: int = 16, progress: bool = True,
-             devices: int | None = None, mesh=None, writers: int | None = None) -> dict:
+             devices: int | None = None, mesh=None, writers: int | None = None,
+             restart: bool = False, log=None) -> dict:
     """``lgas generate``: a sharded, checksummed, resumable dataset of ``n_samples`` samples.
 
     Shard i holds shard_size / cfg.per_scene whole scenes with ids from i * that number, so no
@@ -237,11 +245,18 @@ def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = 
     ``make_samples``; the shards (and their checksums) are the same for any device count.
     Each shard is one ``make_samples`` call, so all devices are busy when a shard's scenes
     (shard_size / per_scene) are a multiple of batch_scenes x devices. writers: threads that
-    write shards while the next is made (``generate_dataset``). Returns the manifest.
+    write shards while the next is made (``generate_dataset``, as are restart and log).
+    Returns the manifest. n_samples below ``min_samples(cfg)`` raises ValueError before any
+    work: the split by scene needs a scene for each of train, val and test.
     """
     from lgas_jax._src.data.samples import generate_dataset
 
     cfg = SampleConfig() if cfg is None else cfg
+    if isinstance(n_samples, (int, np.integer)) and 0 < n_samples < min_samples(cfg):
+        raise ValueError(f"n_samples={n_samples} makes {math.ceil(n_samples / cfg.per_scene)} "
+                         f"scenes of {cfg.per_scene} samples (situations x views_per_situation); "
+                         f"the split by scene needs one for each of train, val and test: use "
+                         f"n_samples >= {min_samples(cfg)}")
     if shard_size % cfg.per_scene:
         raise ValueError(f"shard_size {shard_size} must be a multiple of the samples per scene "
                          f"({cfg.per_scene} = situations x views_per_situation)")
@@ -253,4 +268,4 @@ def generate(out_dir, n_samples: int, seed: int = 0, cfg: SampleConfig | None = 
                             batch_scenes=batch_scenes, mesh=mesh)
 
     return generate_dataset(out_dir, make_fn, n_samples, shard_size, seed, cfg.to_dict(),
-                            progress=progress, writers=writers)
+                            progress=progress, writers=writers, restart=restart, log=log)

@@ -207,15 +207,28 @@ def manifest_checksum(out_dir) -> str:
     return fileio.sha256_file(os.path.join(os.fspath(out_dir), MANIFEST))
 
 
+def _incomplete_message(out_dir, m: dict) -> str:
+    """Why the manifest ``m`` is not complete, and the rerun that finishes it."""
+    have = sum(sh["count"] for sh in m["shards"])
+    if have < m["n_samples"]:
+        return (f"dataset {out_dir} is incomplete ({have} of {m['n_samples']} samples); rerun "
+                f"the same generate command to finish it")
+    n_scenes = sum(len(sh["scene_ids"]) for sh in m["shards"])
+    per_scene = max((max(sh["scene_sizes"]) for sh in m["shards"] if sh["scene_sizes"]),
+                    default=1)
+    return (f"dataset {out_dir} has all {have} samples but only {n_scenes} scenes, fewer than "
+            f"the {len(SPLITS)} a split by scene needs, so it was never finished; rerun "
+            f"generation into it with at least {len(SPLITS) * per_scene} samples "
+            f"({len(SPLITS)} scenes x {per_scene}), which keeps what fits")
+
+
 def load_split(out_dir, split: str) -> Samples:
     """All samples of ``split`` ("train" | "val" | "test"), checksums verified, as NumPy."""
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
     m = load_manifest(out_dir)
     if not m.get("complete"):
-        have = sum(s["count"] for s in m["shards"])
-        raise DatasetError(f"dataset {out_dir} is incomplete ({have} of {m['n_samples']} "
-                           f"samples); rerun generation to finish it")
+        raise DatasetError(_incomplete_message(out_dir, m))
     want = set(m["splits"][split])
     parts = []
     for sh in m["shards"]:
@@ -257,8 +270,90 @@ def _checked_shard(make_fn, key, index: int, shard_size: int, n_samples: int,
     return s
 
 
+def _span(indices) -> str:
+    """'shard 3' / 'shards 1, 4, 7'."""
+    indices = sorted(indices)
+    return ("shard " if len(indices) == 1 else "shards ") + ", ".join(map(str, indices))
+
+
+def _shard_count(index: int, n_samples: int, shard_size: int) -> int:
+    return min(int(shard_size), int(n_samples) - index * int(shard_size))
+
+
+def _dataset_files(out_dir) -> list:
+    return sorted(f for f in os.listdir(out_dir)
+                  if f == MANIFEST or (f.startswith("shard_") and f.endswith(".npz")))
+
+
+def check_dataset(out_dir) -> dict:
+    """Verify a dataset folder without writing to it: every shard the manifest lists is
+    checked against its sha256.
+
+    Returns {"complete", "n_samples", "num_shards", "samples_ok" (samples in intact shards),
+    "ok", "missing", "corrupted" (shard indices), "unlisted" (shard files the manifest does not
+    name: written by a run killed before it recorded them), "writer" (the process writing the
+    folder now, ``fileio.lock_holder``, or None), "problems" (one sentence each; empty when the
+    dataset is complete and intact)}. A missing or damaged manifest raises DatasetError.
+    """
+    out_dir = os.fspath(out_dir)
+    m = load_manifest(out_dir)
+    rep = {"complete": bool(m.get("complete")), "n_samples": m["n_samples"],
+           "num_shards": m["num_shards"], "samples_ok": 0, "ok": [], "missing": [],
+           "corrupted": [], "unlisted": [], "writer": fileio.lock_holder(out_dir),
+           "problems": []}
+    listed = set()
+    for sh in m["shards"]:
+        listed.add(sh["file"])
+        path = os.path.join(out_dir, sh["file"])
+        if not os.path.exists(path):
+            rep["missing"].append(sh["index"])
+        elif fileio.sha256_file(path) != sh["sha256"]:
+            rep["corrupted"].append(sh["index"])
+        else:
+            rep["ok"].append(sh["index"])
+            rep["samples_ok"] += sh["count"]
+    rep["unlisted"] = [f for f in _dataset_files(out_dir) if f != MANIFEST and f not in listed]
+    p = rep["problems"]
+    for name, what in (("corrupted", "corrupted or truncated (sha256 differs)"),
+                       ("missing", "missing")):
+        if rep[name]:
+            p.append(f"shards {rep[name]} are {what}")
+    absent = [i for i in range(m["num_shards"]) if i not in {sh["index"] for sh in m["shards"]}]
+    if absent:
+        p.append(f"shards {absent} were not made yet")
+    if rep["unlisted"]:
+        p.append(f"{rep['unlisted']} are not in the manifest (a run was stopped before it "
+                 f"recorded them)")
+    if not rep["complete"] and not p:
+        p.append(_incomplete_message(out_dir, m))
+    if rep["writer"] is not None:
+        p.append(f"{fileio._holder_text(rep['writer'])} is writing it now")
+    return rep
+
+
+def _differences(old: dict, new: dict, keys) -> list:
+    """'seed 0 (now 1)', 'config.width 320 (now 160)', ... for the manifest keys that differ."""
+    out = []
+    for k in keys:
+        if k == "num_shards":
+            continue
+        if k == "config" and isinstance(old.get(k), dict):
+            sub = sorted(set(old[k]) | set(new[k]))
+            out += [f"config.{c} {old[k].get(c)!r} (now {new[k].get(c)!r})" for c in sub
+                    if old[k].get(c) != new[k].get(c)]
+        else:
+            out.append(f"{k} {old.get(k)!r} (now {new[k]!r})")
+    return out
+
+
+def _restart_hint(what: str) -> str:
+    return (f"rerun with the original values to {what} it, or delete it and start over with "
+            f"restart=True (lgas generate --restart), or use another output folder")
+
+
 def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: int,
-                     config: dict, progress: bool = True, writers: int | None = None) -> dict:
+                     config: dict, progress: bool = True, writers: int | None = None,
+                     restart: bool = False, log=None) -> dict:
     """Generate (or resume) a sharded dataset in ``out_dir``; returns the final manifest.
 
     make_fn(key, shard_index) -> Samples with exactly ``shard_size`` samples, deterministic in
@@ -266,8 +361,13 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
     shards (offset them by shard_index). The last shard keeps only the samples still needed.
     config: JSON-serialisable dict recorded in the manifest; must hold ``voxel`` (voxel edge, m),
     which the nets need to express views in metres relative to the grid.
-    A rerun with the same arguments skips the shards that the manifest lists with a matching
-    checksum and regenerates the rest, so the result is byte-identical to an uninterrupted run.
+    A rerun with the same arguments keeps the shards that the manifest lists with a matching
+    checksum and rebuilds the rest (missing, corrupted, never made), so the result is
+    byte-identical to an uninterrupted run. An unfinished dataset may also be finished with
+    another ``n_samples`` (the shards that fit are kept); other differences raise DatasetError
+    unless ``restart`` deletes the dataset first. One process at a time writes ``out_dir``
+    (``fileio.folder_lock``; a second raises FolderBusyError). log: callable(str) told what a
+    rerun found and rebuilt (default: nothing).
     writers: threads that encode, compress and write shards while ``make_fn`` makes the next
     one (default: min(4, CPUs) with an accelerator, 1 = no overlap on a CPU backend, where
     the threads slowed 2-core generation by 12%). The bytes do not depend on it; at most
@@ -290,7 +390,19 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
             or not config["voxel"] > 0:
         raise ValueError("config must be a dict with a positive 'voxel' (voxel edge in metres)")
     out_dir = os.fspath(out_dir)
-    os.makedirs(out_dir, exist_ok=True)
+    with fileio.folder_lock(out_dir, "generate"):
+        return _generate_locked(out_dir, make_fn, int(n_samples), int(shard_size), int(seed),
+                                config, progress, int(writers), restart, log or (lambda m: None))
+
+
+def _generate_locked(out_dir, make_fn, n_samples, shard_size, seed, config, progress, writers,
+                     restart, log) -> dict:
+    if restart:
+        gone = _dataset_files(out_dir)
+        for f in gone:
+            os.unlink(os.path.join(out_dir, f))
+        if gone:
+            log(f"restart: deleted {len(gone)} files of the dataset in {out_dir}")
     num_shards = -(-int(n_samples) // int(shard_size))
     head = {"format": _FORMAT, "version": _VERSION, "config": config, "seed": int(seed),
             "n_samples": int(n_samples), "shard_size": int(shard_size), "num_shards": num_shards}
@@ -298,13 +410,43 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
     if os.path.exists(os.path.join(out_dir, MANIFEST)):
         old = load_manifest(out_dir)
         diff = [k for k in head if old.get(k) != head[k]]
+        if diff and (old.get("complete") or not set(diff) <= {"n_samples", "num_shards"}):
+            shown = ", ".join(_differences(old, head, diff))
+            state = "a complete" if old.get("complete") else "an unfinished"
+            raise DatasetError(f"{out_dir} holds {state} dataset made with a different {shown}; "
+                               + _restart_hint("keep" if old.get("complete") else "finish"))
         if diff:
-            raise DatasetError(f"{out_dir} holds a dataset made with different {diff}; use a new "
-                               f"output directory or the original arguments")
+            log(f"finishing the unfinished dataset in {out_dir} with {n_samples} samples "
+                f"instead of {old['n_samples']}")
+        found = {"kept": [], "corrupted": [], "missing": [], "resized": []}
         for sh in old["shards"]:
             path = os.path.join(out_dir, sh["file"])
-            if os.path.exists(path) and fileio.sha256_file(path) == sh["sha256"]:
+            if sh["index"] >= num_shards:  # finishing with fewer samples: not needed now
+                if os.path.exists(path):
+                    os.unlink(path)
+            elif sh["count"] != _shard_count(sh["index"], n_samples, shard_size):
+                found["resized"].append(sh["index"])
+            elif not os.path.exists(path):
+                found["missing"].append(sh["index"])
+            elif fileio.sha256_file(path) != sh["sha256"]:
+                found["corrupted"].append(sh["index"])
+            else:
                 done[sh["index"]] = sh
+                found["kept"].append(sh["index"])
+        listed = {sh["file"] for sh in old["shards"]}
+        found["unrecorded"] = [int(f[6:11]) for f in _dataset_files(out_dir)
+                               if f.startswith("shard_") and f not in listed and f[6:11].isdigit()]
+        parts = [f"{len(done)} of {num_shards} shards intact, kept"]
+        for name, what in (("corrupted", "corrupted or truncated: sha256 differs"),
+                           ("missing", "listed but missing"),
+                           ("resized", "of another sample count"),
+                           ("unrecorded", "written but not recorded before the stop")):
+            if found[name]:
+                parts.append(f"rebuilding {_span(found[name])} ({what})")
+        todo = num_shards - len(done)
+        parts.append(f"{todo} shard{'s' if todo != 1 else ''} to make" if todo
+                     else "nothing to rebuild")
+        log(f"resuming {out_dir}: " + "; ".join(parts))
     manifest = dict(head, grid_shape=None, shards=[], splits=None, counts=None, complete=False)
 
     def commit():
@@ -317,10 +459,12 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
     bar = tqdm(total=int(n_samples), initial=sum(sh["count"] for sh in done.values()),
                 unit="sample", desc="generate", disable=not progress)
     pending = {}  # index -> (future of the shard's sha256, its manifest entry)
+    made = []
 
     def finish(index):
         future, entry = pending.pop(index)
         done[index] = dict(entry, sha256=future.result())
+        made.append(index)
         commit()
         bar.update(entry["count"])
 
@@ -349,6 +493,8 @@ def generate_dataset(out_dir, make_fn, n_samples: int, shard_size: int, seed: in
                 if pending[index][0].exception() is None:
                     finish(index)
     bar.close()
+    if made:
+        log(f"made {_span(made)} in {out_dir}")
     all_ids = [i for sh in done.values() for i in sh["scene_ids"]]
     manifest["splits"] = split_scenes(all_ids, seed)
     which = {i: k for k in SPLITS for i in manifest["splits"][k]}

@@ -67,6 +67,28 @@ def read_meta(path) -> dict:
     return meta
 
 
+def _mismatch(data: bytes, meta: dict) -> str:
+    """Why weights ``data`` fail their checksum: damaged bytes, or whole weights of a net
+    whose parameter shapes differ from the metadata's net_config."""
+    why = f"are corrupted or truncated ({len(data)} bytes, expected {meta.get('bytes')})"
+    try:
+        raw = serialization.msgpack_restore(data)
+        net = make_net(meta["kind"], NetConfig.from_dict(meta["net_config"]))
+    except Exception:
+        return why
+    model = raw.get("best", raw) if meta.get("type") == "train_state" else raw
+    want = dict(jax.tree_util.tree_flatten_with_path(variables_template(net))[0])
+    got = dict(jax.tree_util.tree_flatten_with_path(model)[0]) if isinstance(model, dict) else {}
+    for p, t in want.items():
+        if p in got and np.shape(got[p]) != np.shape(t):
+            return (f"hold the weights of another net configuration ({jax.tree_util.keystr(p)} "
+                    f"is {np.shape(got[p])}, the net_config in the metadata makes it "
+                    f"{np.shape(t)})")
+    if got and set(got) != set(want):
+        return "hold the weights of another net configuration (other parameter names)"
+    return why
+
+
 def read_checkpoint(path):
     """(meta, raw state dict) after verifying the weights' checksum against the metadata."""
     meta = read_meta(path)
@@ -77,9 +99,8 @@ def read_checkpoint(path):
     except OSError as e:
         raise CheckpointError(f"cannot read checkpoint weights {mpath}: {e}") from e
     if fileio.sha256_bytes(data) != meta.get("sha256"):
-        raise CheckpointError(f"checkpoint weights {mpath} are corrupted or truncated "
-                              f"({len(data)} bytes, expected {meta.get('bytes')}): sha256 "
-                              f"does not match {_stem(path)}.json")
+        raise CheckpointError(f"checkpoint weights {mpath} " + _mismatch(data, meta)
+                              + f": sha256 does not match {_stem(path)}.json")
     try:
         raw = serialization.msgpack_restore(data)
     except Exception as e:
@@ -141,12 +162,29 @@ def load_scorenet(kind: str):
     if kind not in WEIGHT_FILES:
         raise ValueError(f"kind must be one of {sorted(WEIGHT_FILES)}, got {kind!r}")
     stem = os.path.join(weights_dir(), WEIGHT_FILES[kind])
+    try:
+        return _load_shipped(kind, stem)
+    except CheckpointError as e:
+        raise CheckpointError(f"the shipped {kind!r} weights cannot be used: {e}. "
+                              f"{restore_hint(kind)}") from e
+
+
+def restore_hint(kind: str) -> str:
+    """How to get the shipped weights of ``kind`` back."""
+    base = WEIGHT_FILES[kind]
+    return (f"Restore lgas_jax/weights/{base}.msgpack and {base}.json: `git checkout -- "
+            f"lgas_jax/weights/{base}.msgpack lgas_jax/weights/{base}.json` in a source "
+            f"checkout, or `pip install --force-reinstall --no-deps lgas-jax`")
+
+
+def _load_shipped(kind: str, stem: str):
     if not (os.path.exists(stem + ".json") and os.path.exists(stem + ".msgpack")):
         raise WeightsNotFoundError(
             f"no trained {kind!r} weights at {stem}.msgpack/.json. Train them with "
             f"`python train/train_scorenet.py --data DATASET_DIR --kind {kind} --out RUN_DIR` "
             f"and copy RUN_DIR/best.msgpack and RUN_DIR/best.json to {stem}.msgpack and "
-            f"{stem}.json, or load a run directly with load_checkpoint(RUN_DIR)")
+            f"{stem}.json, or load a run directly with load_checkpoint(RUN_DIR). If they were "
+            f"shipped and deleted: {restore_hint(kind)}")
     if (got := read_meta(stem).get("kind")) != kind:
         raise CheckpointError(f"{stem}.json holds a {got!r} net, expected {kind!r}")
     return load_checkpoint(stem)

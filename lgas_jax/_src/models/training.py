@@ -3,8 +3,9 @@
 A run directory holds ``epoch_XXXX.{msgpack,json}`` (full train state after that epoch, the last
 two kept) and ``best.{msgpack,json}`` (the model with the lowest validation RMSE, with its
 metrics). Shuffling is keyed by (seed, epoch), so a run resumed from an epoch checkpoint makes
-the same updates as an uninterrupted one (on the same device and XLA version); a kill inside an
-epoch repeats that epoch.
+the same updates as an uninterrupted one (bit-identical on the same device and XLA version); a
+kill inside an epoch repeats that epoch. A damaged latest checkpoint falls back to the one
+before it. One process at a time writes a run directory (``fileio.folder_lock``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import optax
 from flax import struct
 from tqdm.auto import tqdm
 
-from lgas_jax._src.runtime import distributed
+from lgas_jax._src.runtime import distributed, fileio
 from lgas_jax._src.data import samples as samples_lib
 from lgas_jax._src.models.checkpoint import (CheckpointError, read_checkpoint, read_meta,
                                       restore_into, save_checkpoint, variables_template)
@@ -224,10 +225,45 @@ def _check_samples(s, name, net_cfg):
     return samples_lib.to_numpy(s)
 
 
+RUN_FILES = re.compile(r"(epoch_\d+|best)\.(json|msgpack)")
+
+
+def _clear_run(out_dir, log) -> None:
+    """Delete the checkpoints of a training run in ``out_dir`` (restart)."""
+    gone = [f for f in os.listdir(out_dir) if RUN_FILES.fullmatch(f)]
+    for f in gone:
+        os.unlink(os.path.join(out_dir, f))
+    if gone:
+        log(f"restart: deleted {len(gone)} checkpoint files in {out_dir}")
+
+
+def _resume_point(ckpts, check, log):
+    """(stem, meta, raw) of the newest epoch checkpoint that reads back intact, falling back
+    over damaged ones (told to ``log``), or None. ``check(stem, meta)`` raises on a run of
+    other settings (not a fallback: that run is not this one)."""
+    for _, stem in reversed(ckpts):
+        try:
+            meta, raw = read_checkpoint(stem)
+        except CheckpointError as e:
+            log(f"{os.path.basename(stem)} is damaged ({' '.join(str(e).split())}); falling "
+                f"back to the checkpoint before it")
+            continue
+        check(stem, meta)
+        return stem, meta, raw
+    if ckpts:
+        log("no intact epoch checkpoint is left; starting from epoch 0")
+    return None
+
+
+def _batch_message(n_train: int, batch: int) -> str:
+    return (f"{n_train} training samples is fewer than one batch ({batch}): use a batch of "
+            f"{n_train} or less (--batch {n_train}), or a larger dataset")
+
+
 def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = TrainConfig(),
         test=None, data_checksum: str | None = None, extra_meta: dict | None = None,
         resume: bool = True, progress: bool = True, devices: int | None = None,
-        mesh=None) -> dict:
+        mesh=None, restart: bool = False, log=None) -> dict:
     """Train ``kind`` ("roi" | "scene") on Samples ``train``, select on ``val``; returns the
     best model's metadata (val metrics, and test metrics when ``test`` is given).
 
@@ -236,18 +272,29 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
     devices / mesh: data-parallel over this many devices (``distributed.make_mesh``) or over
     ``mesh`` (see ``make_step_fns``); cfg.batch is the global batch and must be a multiple of
     the device count. Results equal the single-device run within float rounding, and a run may
-    resume on another device count.
+    resume on another device count. A damaged latest checkpoint falls back to the previous one
+    (all damaged: epoch 0), said to ``log`` (callable(str); default nothing). restart: delete
+    the run in ``out_dir`` first. A second process writing ``out_dir`` raises FolderBusyError.
     """
+    with fileio.folder_lock(out_dir, "train"):
+        return _fit(train, val, out_dir, kind, net_cfg, cfg, test, data_checksum, extra_meta,
+                    resume, progress, devices, mesh, restart, log or (lambda m: None))
+
+
+def _fit(train, val, out_dir, kind, net_cfg, cfg, test, data_checksum, extra_meta, resume,
+         progress, devices, mesh, restart, log) -> dict:
     mesh = distributed.resolve_mesh(devices, mesh)
     _check_batch(cfg.batch, mesh)
     net = make_net(kind, net_cfg)
     train, val = _check_samples(train, "train", net_cfg), _check_samples(val, "val", net_cfg)
     if len(train) < cfg.batch:
-        raise ValueError(f"{len(train)} training samples is fewer than one batch ({cfg.batch})")
+        raise ValueError(_batch_message(len(train), cfg.batch))
     if len(val) < 1:
         raise ValueError("the validation set is empty")
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
+    if restart:
+        _clear_run(out_dir, log)
     tx, step, predict = make_step_fns(net, cfg.optimizer(len(train) // cfg.batch)
                                       if cfg.schedule != "constant" or cfg.weight_decay
                                       else float(cfg.lr), mesh)
@@ -274,14 +321,23 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
 
     ckpts = _epoch_ckpts(out_dir)
     if ckpts and not resume:
-        raise CheckpointError(f"{out_dir} already holds a training run; use a new --out or resume")
-    if ckpts:
-        stem = ckpts[-1][1]
-        meta, raw = read_checkpoint(stem)
+        raise CheckpointError(f"{out_dir} already holds a training run; resume it, or delete it "
+                              f"and start over with restart=True (lgas train --restart), or "
+                              f"use a new --out")
+
+    def same_run(stem, meta):
         for k in ("kind", "net_config", "train_config", "data_checksum"):
             if meta.get(k) != base_meta[k]:
                 raise CheckpointError(f"{stem}.json was trained with a different {k} "
-                                      f"({meta.get(k)!r} vs {base_meta[k]!r}); use a new --out")
+                                      f"({meta.get(k)!r} vs {base_meta[k]!r}); rerun with the "
+                                      f"original settings to continue it, or delete it and "
+                                      f"start over with restart=True (lgas train --restart), "
+                                      f"or use a new --out")
+
+    found = _resume_point(ckpts, same_run, log)
+    if found is not None:
+        stem, meta, raw = found
+        log(f"resuming {out_dir} after epoch {meta['epoch']} ({os.path.basename(stem)})")
         tmpl = {"model": variables_template(net), "best": variables_template(net),
                 "opt_state": jax.eval_shape(tx.init, params)}
         tree = restore_into(tmpl, raw, stem + ".msgpack")
@@ -360,19 +416,27 @@ def train_from_dir(data_dir, out_dir, kind: str, cfg: TrainConfig = TrainConfig(
                    net_overrides: dict | None = None, **kw) -> dict:
     """Load the train/val/test splits of a dataset directory and ``fit``; the net's grid shape
     and voxel come from the dataset manifest, other NetConfig fields from ``net_overrides``;
-    ``kw`` goes to ``fit`` (e.g. ``devices=4`` or ``mesh=``, ``resume``, ``progress``)."""
+    ``kw`` goes to ``fit`` (e.g. ``devices=4`` or ``mesh=``, ``resume``, ``restart``, ``log``,
+    ``progress``). A batch larger than the train split is refused before anything loads."""
     if kind not in TARGETS:
         raise ValueError(f"kind must be one of {sorted(TARGETS)}, got {kind!r}")
     manifest = samples_lib.load_manifest(data_dir)
+    if not manifest.get("complete"):
+        samples_lib.load_split(data_dir, "train")  # raises with why and how to finish it
+    n_train = int((manifest.get("counts") or {}).get("train", cfg.batch))
+    if n_train < cfg.batch:
+        raise ValueError(_batch_message(n_train, cfg.batch))
     over = {k: (tuple(v) if isinstance(v, list) else v) for k, v in (net_overrides or {}).items()}
     try:
         net_cfg = NetConfig(**dict(over, grid_shape=tuple(manifest["grid_shape"]),
                                    voxel=float(manifest["config"]["voxel"])))
     except TypeError as e:
         raise ValueError(f"bad NetConfig overrides {sorted(over)}: {e}") from e
-    splits = {k: samples_lib.load_split(data_dir, k) for k in samples_lib.SPLITS}
-    return fit(splits["train"], splits["val"], out_dir, kind, net_cfg, cfg, test=splits["test"],
-               data_checksum=samples_lib.manifest_checksum(data_dir), **kw)
+    with fileio.folder_lock(out_dir, "train"):  # before the data loads: a second run fails fast
+        splits = {k: samples_lib.load_split(data_dir, k) for k in samples_lib.SPLITS}
+        return fit(splits["train"], splits["val"], out_dir, kind, net_cfg, cfg,
+                   test=splits["test"], data_checksum=samples_lib.manifest_checksum(data_dir),
+                   **kw)
 
 
 __all__ = ["TrainConfig", "fit", "train_from_dir", "regression_metrics", "spearman",

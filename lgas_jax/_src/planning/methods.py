@@ -99,7 +99,8 @@ def resolve_scorer(method: Method, nets: dict | None, grid, allow_untrained: boo
     kind = method.net_kind
     if kind is None:
         return Scorer(kind=method.scorer), {}
-    if nets is not None and kind in nets:
+    shipped = not (nets is not None and kind in nets)
+    if not shipped:
         net, variables = nets[kind]
     else:
         try:
@@ -115,5 +116,7 @@ def resolve_scorer(method: Method, nets: dict | None, grid, allow_untrained: boo
             cfg.voxel - grid.voxel) > 1e-9:
         raise ValueError(f"method {method.name!r}: the {kind!r} net expects a grid "
                          f"{getattr(cfg, 'grid_shape', None)} of {getattr(cfg, 'voxel', None)} m "
-                         f"voxels, the sensing config has {grid.shape} of {grid.voxel} m")
+                         f"voxels, the sensing config has {grid.shape} of {grid.voxel} m"
+                         + (f" (the net of lgas_jax/weights/{WEIGHT_FILES[kind]}.json; if that "
+                            f"is not the shipped file: {restore_hint(kind)})" if shipped else ""))
     return Scorer(kind=kind, net=net), variables

@@ -4,8 +4,9 @@ Flags mean the same everywhere: ``--out`` the output folder, ``--seed`` the rand
 work itself, ``--scene-seed`` a random scene instead of the embedded default, ``--devices`` how
 many accelerators a batched job may use, ``--no-progress`` no progress bars. A user mistake (bad
 argument, bad prompt, missing dataset) exits with code 2 and ONE line on stderr, no traceback
-(``LGAS_DEBUG=1`` re-raises it for a developer). Arguments are checked before any compile, so
-a mistake costs seconds, not a minute.
+(``LGAS_DEBUG=1`` re-raises it for a developer); so do a full disk and an output folder that
+another run is writing (``--out`` has one writer at a time). Arguments are checked before any
+compile, so a mistake costs seconds, not a minute.
 
 Compiled programs are kept in JAX's persistent compilation cache, so the second run of a command
 loads what the first compiled (the full evaluation's programs take about 60 s to compile on 2
@@ -103,14 +104,25 @@ def main(argv=None) -> int:
         msg = " ".join(str(e).split())  # one line, whatever the message holds
         print(f"lgas {args.command}: {msg}", file=sys.stderr)
         return 2
+    except OSError as e:  # a write outside fileio's atomic ones that found no room
+        from lgas_jax._src.runtime.fileio import no_space
+
+        if not no_space(e) or os.environ.get("LGAS_DEBUG"):
+            raise
+        print(f"lgas {args.command}: no space left on the device ({e}); free space and rerun "
+              f"the same command to continue", file=sys.stderr)
+        return 2
 
 
 def _user_errors():
-    """Exceptions that are the user's to fix: a bad prompt, value, path or data/weights file."""
+    """Exceptions that are the user's to fix: a bad prompt, value, path or data/weights file,
+    a full disk, an output folder another run is writing."""
     from lgas_jax._src.models.checkpoint import CheckpointError
     from lgas_jax._src.data.samples import DatasetError
+    from lgas_jax._src.runtime.fileio import DiskFullError, FolderBusyError
 
-    errors = [UsageError, ValueError, FileNotFoundError, DatasetError, CheckpointError]
+    errors = [UsageError, ValueError, FileNotFoundError, DatasetError, CheckpointError,
+              DiskFullError, FolderBusyError]
     try:
         from lgas_jax._src.language import PromptError
         errors.insert(0, PromptError)

@@ -33,6 +33,12 @@ def add_progress(p):
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def add_restart(p, what: str):
+    p.add_argument("--restart", action="store_true",
+                   help=f"delete the {what} that --out holds (finished or not) and start over, "
+                        f"instead of continuing it")
+
+
 def check_devices(args):
     """Start the multi-host runtime when launched as several processes (before any JAX work),
     then validate ``--devices`` against the devices JAX sees. Returns N or None (one device)."""

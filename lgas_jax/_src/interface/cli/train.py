@@ -14,7 +14,8 @@ from lgas_jax._src.interface.cli.errors import UsageError
 HELP = "train ROI-ScoreNet or ScoreNet on a generated dataset"
 DESCRIPTION = ("Train a viewpoint scorer with Adam on MSE, validating every epoch and keeping the "
                "best model (OUT/best.msgpack + best.json) with its held-out test metrics. "
-               "Rerunning the same command resumes from the latest epoch checkpoint.")
+               "Rerunning the same command resumes from the latest intact epoch checkpoint (to "
+               "the same parameters as an uninterrupted run); --restart starts over.")
 
 
 def add_train_args(p) -> None:
@@ -48,6 +49,7 @@ def add_train_args(p) -> None:
                         "and voxel always come from the dataset)")
     p.add_argument("--no-resume", action="store_true",
                    help="refuse to continue a run found in --out (default: resume it)")
+    options.add_restart(p, "training run")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -72,6 +74,11 @@ def add_args(p) -> None:
     options.add_devices(p)
 
 
+def _logger(prefix: str):
+    """What a resumed run found (damaged checkpoints, the epoch it continues after), on stderr."""
+    return lambda m: print(f"{prefix}: {m}", file=sys.stderr, flush=True)
+
+
 def _summary(meta) -> dict:
     return {k: meta.get(k) for k in ("kind", "epoch", "epochs_run", "stopped_early", "val",
                                      "test", "data_checksum")}
@@ -89,7 +96,7 @@ def run(args) -> int:
     meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
                           extra_meta={"command": shlex.join(["lgas"] + sys.argv[1:])},
                           resume=not args.no_resume, progress=not args.no_progress,
-                          devices=devices)
+                          devices=devices, restart=args.restart, log=_logger("lgas train"))
     print(json.dumps(_summary(meta), indent=1))
     print(f"best model: {args.out}/best.msgpack + best.json")
     return 0
@@ -124,6 +131,7 @@ def main(argv=None, prog: str = "train/train_scorenet.py") -> dict:
         build_parser(prog).error(str(e))
     meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
                           extra_meta={"command": shlex.join(["python", prog] + argv)},
-                          resume=not args.no_resume, progress=not args.no_progress, mesh=mesh)
+                          resume=not args.no_resume, progress=not args.no_progress, mesh=mesh,
+                          restart=args.restart, log=_logger(prog))
     print(json.dumps(_summary(meta), indent=1))
     return meta

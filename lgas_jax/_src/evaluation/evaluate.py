@@ -15,6 +15,7 @@ what they did, up to the limits); ``episodes.csv`` has every episode.
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lgas_jax._src.runtime import distributed
+from lgas_jax._src.runtime import distributed, fileio
 from lgas_jax._src.sensing import voxels
 from lgas_jax._src.language import PromptError, make_prompt, roi_for
 from lgas_jax._src.planning import methods as methods_lib
@@ -175,12 +176,20 @@ def _abstract_inputs(k_scene, scene_cfg, n: int, grid):
 
 
 def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, robot,
-                bar, mesh=None, options=None):
+                bar, mesh=None, options=None, done=None, record=None):
+    """Every episode of ``method`` as rows; chunks in ``done`` ({start: rows}, from the
+    journal) are not run again, each newly run chunk goes to ``record(start, rows)``."""
     n, out, compile_s = len(tasks), [], 0.0
+    done = done or {}
     vmapped = _vmapped(step, mesh)
-    v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
+    v0s = None
     for a in range(0, n, step):
         real = min(step, n - a)
+        if a in done:
+            out += done[a]
+            continue
+        if v0s is None:
+            v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
         args = _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, method.policy,
                            mesh)
         exe, cs = compiled_episode(vmapped, scorer, cfg, args, mesh, options)
@@ -195,9 +204,48 @@ def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cf
             res = result_from_record(one, v0s[i], method.name, t.prompt, robot,
                                      planning_seconds=per, parse_seconds=t.parse_seconds)
             out.append(report.episode_row(res, t))
+        if record is not None:
+            record(a, out[-real:])
         if bar is not None:
             bar.update(real)
     return out, compile_s
+
+
+JOURNAL = "episodes.partial.jsonl"
+_JOURNAL_FORMAT = "lgas-episodes"
+
+
+def _fingerprint(variables) -> str | None:
+    """sha256 of a scorer's variables (None: no net): which weights a journal was made with."""
+    if not variables:
+        return None
+    from flax import serialization
+
+    return fileio.sha256_bytes(serialization.to_bytes(jax.device_get(variables)))
+
+
+def _open_journal(path, run: dict, log) -> dict:
+    """{(method, chunk start): rows} that the journal ``path`` holds for the run ``run``; a new
+    journal starts with ``run`` as its header. A journal of another run raises ValueError."""
+    lines = fileio.read_journal(path)
+    if not lines:
+        fileio.append_durable(path, (json.dumps({"format": _JOURNAL_FORMAT, "run": run},
+                                                sort_keys=True) + "\n").encode())
+        return {}
+    head = lines[0]
+    if not isinstance(head, dict) or head.get("format") != _JOURNAL_FORMAT:
+        raise ValueError(f"{path} is not an episode journal of lgas evaluate; move it away")
+    old = head.get("run", {})
+    diff = sorted(k for k in set(old) | set(run) if old.get(k) != run.get(k))
+    if diff:
+        raise ValueError(f"{path} holds the episodes of an unfinished evaluation with other "
+                         f"{', '.join(diff)}; rerun with its arguments to finish it, or delete "
+                         f"it and start over (lgas evaluate --restart), or use another --out")
+    done = {(r["method"], r["start"]): r["rows"] for r in lines[1:]}
+    if done:
+        log(f"resuming from {path}: {sum(len(v) for v in done.values())} episodes already run "
+            f"are kept")
+    return done
 
 
 def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | None = None,
@@ -206,8 +254,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
              timing: str = "batched",
              robot: RobotTimeModel = ROBOT, progress: bool = True,
              backend: str = "auto", devices: int | None = None, mesh=None,
-             compile_workers: int | None = None, xla_options: dict | None = None
-             ) -> EvalResult:
+             compile_workers: int | None = None, xla_options: dict | None = None,
+             journal=None, log=None) -> EvalResult:
     """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
 
     key: PRNG key (same key, same table up to timings); methods: registry names (default all);
@@ -221,6 +269,10 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     XLA compiler options of the episode programs ({name: value} as XLA_FLAGS names them
     without the dashes, e.g. {"xla_gpu_autotune_level": "0"}; an unknown name raises).
     The table equals the 1-device table with the same batch_size, timings aside.
+    journal: a file that every finished chunk of episodes is appended to (fsynced); a rerun
+    with the same arguments and journal skips what it holds (told to ``log``, callable(str))
+    and gives the same table, the journaled episodes keeping their planning times. Whoever
+    passes it keeps other processes from writing it (``fileio.folder_lock``).
     """
     mesh = distributed.resolve_mesh(devices, mesh)
     if mesh is not None and timing == "episode":
@@ -252,8 +304,19 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     nets_of = {m.name: methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
                for m in chosen}  # the weights
     step = _chunk_step(batch_size, timing, mesh)
-    if progress:
-        print(f"compiling the episode programs of {len(chosen)} methods ...", file=sys.stderr,
+    done = {}
+    if journal is not None:
+        run = dict(key=np.asarray(jax.random.key_data(key)).tolist(), n_scenes=n,
+                   methods=[m.name for m in chosen], batch_size=batch_size, timing=timing,
+                   sensing=cfg.to_dict(), scene=repr(scene_cfg), robot=robot.to_dict(),
+                   devices=1 if mesh is None else mesh.size,
+                   nets={m.name: _fingerprint(nets_of[m.name][1]) for m in chosen})
+        done = _open_journal(journal, json.loads(json.dumps(run, default=str)),
+                             log or (lambda m: None))
+    starts = range(0, n, step)
+    left = [m for m in chosen if any((m.name, a) not in done for a in starts)]
+    if progress and left:
+        print(f"compiling the episode programs of {len(left)} methods ...", file=sys.stderr,
               flush=True)
     # The programs need only the inputs' shapes: without a mesh (whose arrays must be placed
     # first) they compile in threads while the scenes, prompts and ROIs are made below.
@@ -261,7 +324,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     wait = None
     if mesh is None:
         a_scenes, a_boxes, a_masks = _abstract_inputs(k_scene, scene_cfg, n, cfg.grid)
-        wait = _start_precompile(chosen, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
+        wait = _start_precompile(left, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
                                  mesh, compile_workers, options=xla_options)
     t_data = time.perf_counter()
     scenes = sample_scenes(k_scene, scene_cfg, n)
@@ -274,9 +337,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     # scenes, prompts and ROIs, weights (lowering the programs excluded)
     setup_wall = (t_compile - t_start) + (time.perf_counter() - t_data)
     if wait is None:
-        wait = _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
+        wait = _start_precompile(left, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
                                  compile_workers, options=xla_options)
-    compile_s = wait()
+    compile_s = dict.fromkeys((m.name for m in chosen), 0.0) | wait()
     t0 = time.perf_counter()
     compile_wall = t0 - t_compile  # first lowering to last executable, overlapping the setup
     startup_wall = t0 - t_start
@@ -284,12 +347,20 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     bar = None
     if progress:
         from tqdm.auto import tqdm
-        bar = tqdm(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate")
+        bar = tqdm(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate",
+                   initial=sum(len(r) for r in done.values()))
     for m in chosen:
         if bar is not None:
             bar.set_postfix(method=m.name)
+
+        def record(a, rows, name=m.name):
+            fileio.append_durable(journal, (json.dumps(
+                {"method": name, "start": a, "rows": rows}) + "\n").encode())
+
         rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks, cfg,
-                                 step, robot, bar, mesh, xla_options)
+                                 step, robot, bar, mesh, xla_options,
+                                 done={a: r for (k, a), r in done.items() if k == m.name},
+                                 record=record if journal is not None else None)
         compile_s[m.name] += late  # only a chunk shape the precompile did not see
         late_compile += late
         episodes += rows
@@ -305,10 +376,34 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                     setup_wall_seconds=setup_wall, compile_wall_seconds=compile_wall,
                     startup_wall_seconds=startup_wall, episodes_wall_seconds=episodes_wall,
                     late_compile_seconds=late_compile, xla_options=xla_options or {},
+                    resumed_episodes=sum(len(r) for r in done.values()),
                     integrate_kernel=voxels.integrate_kernel())
     rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])
             for m in chosen]
     return EvalResult(rows=rows, episodes=episodes, settings=settings, compile_seconds=compile_s)
+
+
+def evaluate_into(out_dir, key, n_scenes: int = 100, methods=None, *, restart: bool = False,
+                  command: str | None = None, settings: dict | None = None, log=None, **kw):
+    """``evaluate`` writing into ``out_dir`` -> (EvalResult, written paths): one process at a
+    time (``fileio.folder_lock``; a second raises FolderBusyError), every finished chunk of
+    episodes journaled in ``out_dir/episodes.partial.jsonl``, so a killed run rerun with the same
+    arguments continues to the same table; the journal goes once the results
+    (``report.write_results``) are written. restart: drop a journal left by a stopped run first.
+    settings: extra entries for run.json; kw: as ``evaluate``."""
+    import os
+
+    log = log or (lambda m: None)
+    journal = os.path.join(os.fspath(out_dir), JOURNAL)
+    with fileio.folder_lock(out_dir, "evaluate"):
+        if restart and os.path.exists(journal):
+            os.unlink(journal)
+            log(f"restart: deleted the episodes of the unfinished run in {journal}")
+        res = evaluate(key, n_scenes, methods, journal=journal, log=log, **kw)
+        res.settings.update(settings or {})
+        paths = report.write_results(res, out_dir, command=command)
+        os.unlink(journal)  # the results hold every episode now
+    return res, paths
 
 
 def _untrained(chosen, nets, allow_untrained) -> list:

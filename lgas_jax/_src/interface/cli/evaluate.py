@@ -11,7 +11,7 @@ import jax
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import report
 from lgas_jax._src.planning.config import CHEAP_MPC, SensingConfig
-from lgas_jax._src.evaluation.evaluate import TIMINGS, evaluate
+from lgas_jax._src.evaluation.evaluate import TIMINGS
 from lgas_jax._src.interface.cli import options
 from lgas_jax._src.interface.cli.errors import UsageError
 
@@ -30,7 +30,10 @@ def add_args(p) -> None:
                    help=f"comma-separated registry names, 'all' or 'paper' "
                         f"({', '.join(methods_lib.METHODS)})")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
-    p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument("--out", default="results",
+                   help="output folder (default: results); episodes are journaled there as "
+                        "they finish, so a rerun of a stopped evaluation continues it")
+    options.add_restart(p, "episodes an unfinished run left")
     p.add_argument("--batch-size", type=int, default=None,
                    help="scenes per vmapped call (default: 1 on a CPU, 100 on a GPU)")
     p.add_argument("--timing", choices=TIMINGS, default="batched",
@@ -117,17 +120,20 @@ def cmd_evaluate(args, command: str | None = None) -> int:
 
     command: the command line recorded beside the results (default: ``lgas`` + sys.argv[1:]).
     """
+    from lgas_jax._src.evaluation.evaluate import evaluate_into
+
     cfg = config_from_args(args)
     if command is None:
         command = shlex.join(["lgas"] + sys.argv[1:])
-    res = evaluate(jax.random.PRNGKey(args.seed), args.n_scenes,
-                   _methods_from_args(args.methods), cfg=cfg, batch_size=args.batch_size,
-                   timing=args.timing, allow_untrained=args.allow_untrained,
-                   progress=not args.no_progress, devices=args.devices,
-                   compile_workers=args.compile_workers,
-                   xla_options=xla_options_from_args(getattr(args, "xla_option", [])))
-    res.settings.update(seed=args.seed, preset=args.preset, devices=args.devices)
-    paths = report.write_results(res, args.out, command=command)
+    res, paths = evaluate_into(
+        args.out, jax.random.PRNGKey(args.seed), args.n_scenes, _methods_from_args(args.methods),
+        restart=getattr(args, "restart", False), command=command,
+        settings=dict(seed=args.seed, preset=args.preset, devices=args.devices),
+        log=lambda m: print(f"lgas evaluate: {m}", file=sys.stderr, flush=True),
+        cfg=cfg, batch_size=args.batch_size, timing=args.timing,
+        allow_untrained=args.allow_untrained, progress=not args.no_progress,
+        devices=args.devices, compile_workers=args.compile_workers,
+        xla_options=xla_options_from_args(getattr(args, "xla_option", [])))
     print(report.markdown_table(res))
     st = res.settings
     print(f"wall time: {st['startup_wall_seconds']:.1f} s before the first episode (setup "

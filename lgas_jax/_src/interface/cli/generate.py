@@ -36,7 +36,7 @@ def add_args(p) -> None:
                    help="only check the dataset in --out (every shard against its checksum) and "
                         "say what a rerun would rebuild; writes nothing; exit 1 if it is not "
                         "complete and intact")
-    options.add_restart(p, "dataset")
+    options.add_restart(p, "dataset (finished or not)")
 
 
 def verify(out: str) -> int:

@@ -35,8 +35,7 @@ def add_progress(p):
 
 def add_restart(p, what: str):
     p.add_argument("--restart", action="store_true",
-                   help=f"delete the {what} that --out holds (finished or not) and start over, "
-                        f"instead of continuing it")
+                   help=f"delete the {what} in --out and start over instead of continuing it")
 
 
 def check_devices(args):

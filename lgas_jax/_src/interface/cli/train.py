@@ -49,7 +49,7 @@ def add_train_args(p) -> None:
                         "and voxel always come from the dataset)")
     p.add_argument("--no-resume", action="store_true",
                    help="refuse to continue a run found in --out (default: resume it)")
-    options.add_restart(p, "training run")
+    options.add_restart(p, "training run (its checkpoints)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 

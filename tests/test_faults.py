@@ -13,7 +13,6 @@ a tiny tmpfs when the tests run as root) gives a clear error and leaves nothing 
 import csv
 import json
 import os
-import resource
 import shutil
 import signal
 import subprocess
@@ -53,11 +52,16 @@ def _env(cache):
     return dict(os.environ, JAX_PLATFORMS="cpu", LGAS_COMPILE_CACHE=str(cache), PYTHONPATH=path)
 
 
-def _run(args, env, limit=None, timeout=600):
-    pre = None if limit is None else (
-        lambda: resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit)))
-    return subprocess.run([sys.executable, WORKER, *map(str, args)], env=env, text=True,
-                          capture_output=True, timeout=timeout, preexec_fn=pre)
+def _limited(argv, kib):
+    """``argv`` under ``ulimit -f kib`` (no file may grow past kib KiB), or as it is."""
+    if kib is None:
+        return argv
+    return ["bash", "-c", f'ulimit -f {int(kib)} && exec "$@"', "bash", *argv]
+
+
+def _run(args, env, kib=None, timeout=600):
+    return subprocess.run(_limited([sys.executable, WORKER, *map(str, args)], kib), env=env,
+                          text=True, capture_output=True, timeout=timeout)
 
 
 def _kill_during(args, env, progress, after_units: int, extra_s: float) -> bool:
@@ -436,7 +440,7 @@ def test_lock_is_shared_within_one_process(tmp_path):
 def test_file_size_limit_mid_generation_leaves_nothing_a_rerun_trusts(ref):
     d = ref["base"] / "gen_full"
     # ulimit -f 4 KiB: shards (3.6 KB) still fit, the growing manifest does not at some point
-    r = _run(["generate", d], ref["env"], limit=4096)
+    r = _run(["generate", d], ref["env"], kib=4)
     TALLY["full disks injected"] += 1
     assert r.returncode != 0
     assert "DiskFullError" in r.stderr and "no space left writing" in r.stderr
@@ -450,6 +454,7 @@ def test_file_size_limit_mid_generation_leaves_nothing_a_rerun_trusts(ref):
     TALLY["full disks survived"] += 1
 
 
+@pytest.mark.slow
 def test_full_disk_in_the_cli_is_one_clear_line(tiny_train, tmp_path):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "lgas_jax._src.interface.cli.main", "train", "--data",
@@ -457,9 +462,7 @@ def test_full_disk_in_the_cli_is_one_clear_line(tiny_train, tmp_path):
             "--net", json.dumps(TINY_OVERRIDES),
             "--no-progress"]
     env = _env(tmp_path / "cache")
-    r = subprocess.run(args, env=env, text=True, capture_output=True, timeout=600,
-                       preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_FSIZE,
-                                                             (65536, 65536)))
+    r = subprocess.run(_limited(args, 64), env=env, text=True, capture_output=True, timeout=600)
     TALLY["full disks injected"] += 1
     assert r.returncode == 2, r.stderr
     line = r.stderr.strip().splitlines()[-1]

@@ -421,9 +421,8 @@ def _generate_locked(out_dir, make_fn, n_samples, shard_size, seed, config, prog
         found = {"kept": [], "corrupted": [], "missing": [], "resized": []}
         for sh in old["shards"]:
             path = os.path.join(out_dir, sh["file"])
-            if sh["index"] >= num_shards:  # finishing with fewer samples: not needed now
-                if os.path.exists(path):
-                    os.unlink(path)
+            if sh["index"] >= num_shards:  # finishing with fewer samples: deleted below
+                continue
             elif sh["count"] != _shard_count(sh["index"], n_samples, shard_size):
                 found["resized"].append(sh["index"])
             elif not os.path.exists(path):
@@ -433,6 +432,9 @@ def _generate_locked(out_dir, make_fn, n_samples, shard_size, seed, config, prog
             else:
                 done[sh["index"]] = sh
                 found["kept"].append(sh["index"])
+        for f in _dataset_files(out_dir):  # finishing with fewer shards: the rest is not ours
+            if f.startswith("shard_") and f[6:11].isdigit() and int(f[6:11]) >= num_shards:
+                os.unlink(os.path.join(out_dir, f))
         listed = {sh["file"] for sh in old["shards"]}
         found["unrecorded"] = [int(f[6:11]) for f in _dataset_files(out_dir)
                                if f.startswith("shard_") and f not in listed and f[6:11].isdigit()]

@@ -61,6 +61,9 @@ class DiskFullError(OSError):
     """A write failed for lack of space (full disk, quota, ``ulimit -f``); the target file was
     left as it was, so the run that wrote it can be rerun once there is room."""
 
+    def __str__(self) -> str:  # the sentence alone, without OSError's "[Errno N]"
+        return str(self.strerror)
+
 
 def no_space(e: BaseException) -> bool:
     """Whether ``e`` is an OSError that means the disk (or a size limit) is full."""

@@ -25,7 +25,9 @@ from lgas_jax._src.planning.gmm import GMMState, MPCConfig, cem_mpc, get_optimiz
 from lgas_jax._src.language import (DIRECTIONS, Command, PromptError, Roi, describe, ground,
                                     make_prompt, parse_prompt, roi_box, roi_for, roi_from_prompt,
                                     roi_mask)
-from lgas_jax._src.data.samples import DatasetError, Samples, generate_dataset, load_split
+from lgas_jax._src.data.samples import (DatasetError, Samples, check_dataset, generate_dataset,
+                                        load_split)
+from lgas_jax._src.runtime.fileio import DiskFullError, FolderBusyError
 
 from lgas_jax._src.models.checkpoint import load_checkpoint, load_scorenet
 from lgas_jax._src.runtime.distributed import make_mesh
@@ -55,7 +57,7 @@ _PHYSICS = ("SettleReport", "settle_mjx", "settle_mujoco", "to_mjx", "world_pose
 def __getattr__(name):
     # evaluate is loaded on first use, so ``python -m lgas_jax._src.evaluation.evaluate`` (which
     # imports this package first) runs its module cleanly as a script
-    if name in ("evaluate", "EvalResult"):
+    if name in ("evaluate", "evaluate_into", "EvalResult"):
         from lgas_jax._src.evaluation import evaluate as _evaluate
 
         return getattr(_evaluate, name)

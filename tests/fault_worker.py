@@ -77,8 +77,10 @@ def evaluate(out: str) -> None:
 if __name__ == "__main__":
     import jax
 
-    cache = os.environ.get("LGAS_COMPILE_CACHE")
-    if cache:  # the reruns load what the first run compiled, as the CLI's do
+    from lgas_jax._src.interface.cli.main import compile_cache_dir
+
+    cache = compile_cache_dir()  # as the CLI: reruns load what the first run compiled
+    if cache:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     {"generate": generate, "train": train, "evaluate": evaluate}[sys.argv[1]](*sys.argv[2:])

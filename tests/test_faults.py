@@ -37,6 +37,7 @@ TINY_OVERRIDES = {k: v for k, v in TINY_NET.items() if k not in ("grid_shape", "
 TALLY = {"kills injected": 0, "kills survived": 0, "runs ended before their kill": 0,
          "damaged files injected": 0, "damaged files survived": 0, "second writers refused": 0,
          "full disks injected": 0, "full disks survived": 0, "outputs lost": 0}
+MOMENTS = []  # where each kill landed: "generate after 3 units + 0.12 s"
 TIMING_COLUMNS = {"planning_s", "total_s", "planning_s_mean", "planning_s_std", "total_s_mean",
                   "total_s_std"}
 
@@ -44,12 +45,14 @@ TIMING_COLUMNS = {"planning_s", "total_s", "planning_s_mean", "planning_s_std", 
 @pytest.fixture(scope="module", autouse=True)
 def _tally():
     yield
-    print("\nfault injection tally: " + json.dumps(TALLY))
+    print("\nfault injection tally: " + json.dumps(TALLY) + "\nkills: " + "; ".join(MOMENTS))
 
 
-def _env(cache):
+def _env():
+    """The workers' environment: this checkout first; the CLI's compile cache (its default or
+    LGAS_COMPILE_CACHE), so that the reruns, and later test runs, skip the compiles."""
     path = os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p)
-    return dict(os.environ, JAX_PLATFORMS="cpu", LGAS_COMPILE_CACHE=str(cache), PYTHONPATH=path)
+    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=path)
 
 
 def _limited(argv, kib):
@@ -80,6 +83,7 @@ def _kill_during(args, env, progress, after_units: int, extra_s: float) -> bool:
         os.kill(p.pid, signal.SIGKILL)
         p.wait()
         TALLY["kills injected"] += 1
+        MOMENTS.append(f"{args[0]} after {progress()} units + {extra_s:.2f} s")
         return True
     finally:
         if p.poll() is None:
@@ -139,10 +143,9 @@ def _timed(args, env, progress, units):
 
 @pytest.fixture(scope="module")
 def ref(tmp_path_factory):
-    """Uninterrupted runs: the dataset, the training run on it, the evaluation; per-unit
-    seconds; the shared compile cache (reruns load what the first run compiled)."""
+    """The uninterrupted dataset and its seconds per shard (train and evaluate: below)."""
     base = tmp_path_factory.mktemp("faults")
-    env = _env(base / "cache")
+    env = _env()
     out = {"base": base, "env": env}
     out["gen"] = base / "gen"
     out["gen_unit"] = _timed(["generate", out["gen"]], env, _shards_done(out["gen"]), 12)
@@ -270,7 +273,7 @@ def test_generate_rebuilds_damaged_shards_and_says_what_it_found(tmp_path, capsy
     assert (rep["ok"], rep["corrupted"], rep["missing"]) == ([0, 3], [1, 2], [4])
     assert main(["generate", "--verify", "--out", str(d)]) == 1
     out = capsys.readouterr().out
-    assert "shards [1, 2] are corrupted" in out and "shards [4] are missing" in out
+    assert "shards 1, 2 are corrupted or truncated" in out and "shard 4 is missing" in out
     assert _listing(d)["shard_00002.npz"] == (d / "shard_00002.npz").read_bytes()  # unwritten
     said = []
     _gen(d, log=said.append)
@@ -397,7 +400,7 @@ def test_second_writer_is_refused_naming_the_first_and_a_kill_frees_the_folder(
         tmp_path, capsys, tiny_train):
     from lgas_jax._src.interface.cli.main import main
 
-    env = _env(tmp_path / "cache")
+    env = _env()
     d = tmp_path / "d"
     p = _holder(d, env)
     try:
@@ -461,7 +464,7 @@ def test_full_disk_in_the_cli_is_one_clear_line(tiny_train, tmp_path):
             str(tiny_train / "data"), "--out", str(out), "--batch", "16", "--epochs", "1",
             "--net", json.dumps(TINY_OVERRIDES),
             "--no-progress"]
-    env = _env(tmp_path / "cache")
+    env = _env()
     r = subprocess.run(_limited(args, 64), env=env, text=True, capture_output=True, timeout=600)
     TALLY["full disks injected"] += 1
     assert r.returncode == 2, r.stderr

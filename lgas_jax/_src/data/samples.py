@@ -276,6 +276,10 @@ def _span(indices) -> str:
     return ("shard " if len(indices) == 1 else "shards ") + ", ".join(map(str, indices))
 
 
+def _are(items, one: str = "is", many: str = "are") -> str:
+    return one if len(items) == 1 else many
+
+
 def _shard_count(index: int, n_samples: int, shard_size: int) -> int:
     return min(int(shard_size), int(n_samples) - index * int(shard_size))
 
@@ -317,17 +321,17 @@ def check_dataset(out_dir) -> dict:
     for name, what in (("corrupted", "corrupted or truncated (sha256 differs)"),
                        ("missing", "missing")):
         if rep[name]:
-            p.append(f"shards {rep[name]} are {what}")
+            p.append(f"{_span(rep[name])} {_are(rep[name])} {what}")
     absent = [i for i in range(m["num_shards"]) if i not in {sh["index"] for sh in m["shards"]}]
     if absent:
-        p.append(f"shards {absent} were not made yet")
+        p.append(f"{_span(absent)} {_are(absent, 'was', 'were')} not made yet")
     if rep["unlisted"]:
-        p.append(f"{rep['unlisted']} are not in the manifest (a run was stopped before it "
-                 f"recorded them)")
+        p.append(f"{', '.join(rep['unlisted'])} {_are(rep['unlisted'])} not in the manifest (a "
+                 f"run was stopped before it recorded {_are(rep['unlisted'], 'it', 'them')})")
     if not rep["complete"] and not p:
         p.append(_incomplete_message(out_dir, m))
     if rep["writer"] is not None:
-        p.append(f"{fileio._holder_text(rep['writer'])} is writing it now")
+        p.append(f"{fileio.holder_text(rep['writer'])} is writing it now")
     return rep
 
 

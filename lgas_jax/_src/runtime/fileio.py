@@ -159,7 +159,8 @@ _held: dict = {}  # realpath -> [fd, depth]: a process may take its own folder's
 _held_guard = threading.Lock()
 
 
-def _holder_text(info: dict | None) -> str:
+def holder_text(info: dict | None) -> str:
+    """'pid N on HOST (`command`, started T)' of a ``lock_holder`` record."""
     if not info:
         return "another process (it has not said which yet)"
     cmd = info.get("command") or "?"
@@ -231,7 +232,7 @@ def _take_lock_file(path: str, folder: str) -> int:
                 info = None
             os.close(fd)
             raise FolderBusyError(
-                f"{folder} is being written by {_holder_text(info)}; wait for it to end or "
+                f"{folder} is being written by {holder_text(info)}; wait for it to end or "
                 f"stop it (kill {info.get('pid') if info else 'PID'}), or use another "
                 f"--out") from None
         try:

@@ -271,10 +271,11 @@ def test_generate_rebuilds_damaged_shards_and_says_what_it_found(tmp_path, capsy
     TALLY["damaged files injected"] += 3
     rep = S.check_dataset(d)
     assert (rep["ok"], rep["corrupted"], rep["missing"]) == ([0, 3], [1, 2], [4])
+    before = _listing(d)
     assert main(["generate", "--verify", "--out", str(d)]) == 1
     out = capsys.readouterr().out
     assert "shards 1, 2 are corrupted or truncated" in out and "shard 4 is missing" in out
-    assert _listing(d)["shard_00002.npz"] == (d / "shard_00002.npz").read_bytes()  # unwritten
+    assert _listing(d) == before  # --verify wrote nothing
     said = []
     _gen(d, log=said.append)
     assert said[0].startswith(f"resuming {d}: 2 of 5 shards intact, kept; rebuilding shards 1, 2 "
@@ -333,6 +334,7 @@ def test_train_falls_back_from_a_damaged_checkpoint_and_says_so(tiny_train):
             (d / "epoch_0002.msgpack").write_bytes(bytes(b))
         if damage == "json":
             (d / "epoch_0002.json").write_text('{"format": "lgas-chec')  # truncated
+            (d / "epoch_0007.msgpack").write_bytes(b"weights whose json never came")
         if damage == "all":
             (d / "epoch_0001.msgpack").write_bytes(b"")
         TALLY["damaged files injected"] += 1 + (damage == "all")

@@ -295,6 +295,11 @@ def _fit(train, val, out_dir, kind, net_cfg, cfg, test, data_checksum, extra_met
     os.makedirs(out_dir, exist_ok=True)
     if restart:
         _clear_run(out_dir, log)
+    for f in os.listdir(out_dir):  # weights whose metadata (written last) never came: no
+        stem = os.path.join(out_dir, f[: -len(".msgpack")])  # checkpoint, remove them
+        if f.startswith("epoch_") and f.endswith(".msgpack") and not os.path.exists(
+                stem + ".json"):
+            os.unlink(stem + ".msgpack")
     tx, step, predict = make_step_fns(net, cfg.optimizer(len(train) // cfg.batch)
                                       if cfg.schedule != "constant" or cfg.weight_decay
                                       else float(cfg.lr), mesh)

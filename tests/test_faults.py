@@ -67,14 +67,15 @@ def _run(args, env, kib=None, timeout=600):
                           text=True, capture_output=True, timeout=timeout)
 
 
-def _kill_during(args, env, progress, after_units: int, extra_s: float) -> bool:
-    """Start the worker, SIGKILL it ``extra_s`` after ``progress()`` reached ``after_units``
-    (counted from its WORK line); False if it ended first."""
+def _kill_during(args, env, progress, more_units: int, extra_s: float) -> bool:
+    """Start the worker, SIGKILL it ``extra_s`` after it finished ``more_units`` units more
+    than a previous run left (0: ``extra_s`` after its WORK line); False if it ended first."""
+    start = progress()
     p = subprocess.Popen([sys.executable, WORKER, *map(str, args)], env=env, text=True,
                          stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
         assert p.stdout.readline().strip() == "WORK"
-        while p.poll() is None and progress() < after_units:
+        while p.poll() is None and progress() < start + more_units:
             time.sleep(0.005)
         time.sleep(extra_s)
         if p.poll() is not None:
@@ -168,7 +169,8 @@ def test_generate_killed_at_random_moments_resumes_byte_identical(ref):
         kills = 1 + trial % 2  # some trials are killed twice before the rerun that finishes
         for _ in range(kills):
             _kill_during(["generate", d], ref["env"], _shards_done(d),
-                         int(rng.integers(0, total)), float(rng.uniform(0, ref["gen_unit"])))
+                         int(rng.integers(0, total - _shards_done(d)())),
+                         float(rng.uniform(0, ref["gen_unit"])))
         had = _shards_done(d)()
         r = _run(["generate", d], ref["env"])
         assert r.returncode == 0, r.stderr
@@ -237,7 +239,8 @@ def test_evaluate_killed_at_random_moments_continues_to_the_same_table(ref):
     kills = 0
     for _ in range(2):  # killed twice at later and later chunks, then finished
         kills += _kill_during(["evaluate", d], ref["env"], _chunks_done(d),
-                              int(rng.integers(0, W.EVAL_SCENES)), float(rng.uniform(0, unit)))
+                              int(rng.integers(0, W.EVAL_SCENES - _chunks_done(d)())),
+                              float(rng.uniform(0, unit)))
     r = _run(["evaluate", d], ref["env"])
     assert r.returncode == 0, r.stderr
     assert _table(d) == _table(ev)

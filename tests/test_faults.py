@@ -169,7 +169,7 @@ def test_generate_killed_at_random_moments_resumes_byte_identical(ref):
         kills = 1 + trial % 2  # some trials are killed twice before the rerun that finishes
         for _ in range(kills):
             _kill_during(["generate", d], ref["env"], _shards_done(d),
-                         int(rng.integers(0, total - _shards_done(d)())),
+                         int(rng.integers(0, max(1, total - _shards_done(d)()))),
                          float(rng.uniform(0, ref["gen_unit"])))
         had = _shards_done(d)()
         r = _run(["generate", d], ref["env"])
@@ -239,7 +239,7 @@ def test_evaluate_killed_at_random_moments_continues_to_the_same_table(ref):
     kills = 0
     for _ in range(2):  # killed twice at later and later chunks, then finished
         kills += _kill_during(["evaluate", d], ref["env"], _chunks_done(d),
-                              int(rng.integers(0, W.EVAL_SCENES - _chunks_done(d)())),
+                              int(rng.integers(0, max(1, W.EVAL_SCENES - _chunks_done(d)()))),
                               float(rng.uniform(0, unit)))
     r = _run(["evaluate", d], ref["env"])
     assert r.returncode == 0, r.stderr

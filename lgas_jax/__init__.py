@@ -37,6 +37,7 @@ from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.interface.plots.episode import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.interface.plots.scene import scene_figure
 from lgas_jax._src.models.predict import predict_coverage, viewpoint_scorer
+from lgas_jax._src.robot.bag import Bag, BagError, BagFrame, read_bag
 from lgas_jax._src.robot.detections import Detection
 from lgas_jax._src.robot.frames import FrameError, Intrinsics, SessionError
 from lgas_jax._src.sensing.noise import SENSOR_PRESETS, SensorNoise, apply_sensor_noise

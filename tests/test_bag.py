@@ -213,3 +213,29 @@ def test_bad_arguments_and_paths(synth, tmp_path):
     with pytest.raises(BagError, match="tolerance"):
         lg.read_bag(tmp_path / "ok", depth=rw.DEPTH, camera_info=rw.INFO, pose=rw.POSE,
                     tolerance=-1)
+
+
+def test_cli_sense_on_synthetic_frames_and_a_broken_bag(synth, tmp_path, capsys):
+    from lgas_jax._src.interface.cli.main import main
+
+    rw.write_bag(tmp_path / "run", synth)
+    dets = tmp_path / "dets.json"
+    dets.write_text(json.dumps({"0": "red box", "1": "blue can"}))  # centres from the points
+    shelf = [str(v) for v in (*synth.shelf_lo, *synth.shelf_hi)]
+    argv = ["sense", str(tmp_path / "run"), "--prompt", "show me behind the red box",
+            "--detections", str(dets), "--shelf", *shelf, "--depth-topic", rw.DEPTH,
+            "--camera-info-topic", rw.INFO, "--mask-topic", rw.MASKS, "--rgb-topic", rw.RGB,
+            "--pose-topic", rw.POSE, "--no-plan", "--voxel", "0.04", "--out",
+            str(tmp_path / "out")]
+    assert main(argv) == 0, capsys.readouterr()
+    out = json.loads((tmp_path / "out" / "sense.json").read_text())
+    assert out["roi"]["anchor"] == 0 and out["roi"]["direction"] == "behind"
+    cov = [f["coverage"] for f in out["frames"]]
+    assert len(cov) == 3 and 0 < cov[0] <= cov[1] <= cov[2] <= 1  # observing only adds
+    text = capsys.readouterr().out
+    assert "skipped 1 without a mask image" in text and "frame 2" in text
+    # a broken bag: exit 2 and one line naming the problem, no traceback
+    argv[argv.index(rw.MASKS)] = "/no/such/topic"
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "no masks topic '/no/such/topic'" in err

@@ -1,4 +1,4 @@
-"""The ``lgas`` command line: demo, render, generate, train, evaluate (one module each).
+"""The ``lgas`` command line: demo, render, generate, train, evaluate, sense (one module each).
 
 Flags mean the same everywhere: ``--out`` the output folder, ``--seed`` the random seed of the
 work itself, ``--scene-seed`` a random scene instead of the embedded default, ``--devices`` how
@@ -24,7 +24,7 @@ import sys
 from lgas_jax._src.interface.cli.errors import Parser, UsageError
 
 # command -> module of this package; each has HELP, DESCRIPTION, add_args(p) and run(args) -> int
-COMMANDS = ("demo", "render", "generate", "train", "evaluate")
+COMMANDS = ("demo", "render", "generate", "train", "evaluate", "sense")
 
 _EPILOG = ("examples:\n"
            "  lgas demo                                  the embedded scene, default prompt\n"
@@ -34,6 +34,9 @@ _EPILOG = ("examples:\n"
            "  lgas generate --samples 10000 --out data   training data (resumable)\n"
            "  lgas train --data data --kind roi --out runs/roi\n"
            "  lgas evaluate --n-scenes 100 --out results Table I and the density figure\n"
+           "  lgas sense run/ --prompt \"...\" --detections dets.json --shelf ... \\\n"
+           "      --depth-topic ... --camera-info-topic ... --mask-topic ... --world-frame world\n"
+           "                                             a session over a ROS bag\n"
            "run 'lgas COMMAND --help' for the options of a command")
 
 

@@ -36,6 +36,7 @@ from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.interface.plots.episode import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.interface.plots.scene import scene_figure
+from lgas_jax._src.interface.glb import export_glb
 from lgas_jax._src.models.predict import predict_coverage, viewpoint_scorer
 from lgas_jax._src.robot.bag import Bag, BagError, BagFrame, read_bag
 from lgas_jax._src.robot.detections import Detection

@@ -23,3 +23,22 @@ def scenes():
     from lgas_jax._src.scene.scene import sample_scenes
 
     return sample_scenes(jax.random.PRNGKey(20261213), n=20)
+
+
+@pytest.fixture(scope="session")
+def small_episode():
+    """(scene, key, cfg, EpisodeResult) of one small noisy episode on the embedded scene: 4 cm
+    voxels, an 80x45 camera, the realsense sensor model, frames kept, random viewpoints with
+    blocking-score removal (no net). Compiling it takes minutes on 2 CPU cores: slow tests."""
+    import lgas_jax as lg
+    from lgas_jax._src.evaluation.runner import run_episode
+    from lgas_jax._src.planning.config import SensingConfig
+    from lgas_jax._src.sensing.noise import SENSOR_PRESETS
+
+    cfg = SensingConfig(c_max=0.95, max_views=3, max_removals_per_view=2, min_block_score=0.25,
+                        grid=lg.GridConfig(voxel=0.04), cam=lg.CameraConfig(width=80, height=45),
+                        sensor_noise=SENSOR_PRESETS["realsense"], keep_frames=True)
+    scene, key = lg.default_scene(), jax.random.PRNGKey(11)
+    res = run_episode(key, scene, "show me behind the purple cylinder", method="Random",
+                      cfg=cfg, images=False)
+    return scene, key, cfg, res

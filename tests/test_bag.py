@@ -2,8 +2,8 @@
 back with ``read_bag`` and replayed through SensingSession gives the recording's coverage after
 every frame; each way a bag can be broken raises one BagError that names the problem.
 
-The recorded episode is small like test_robot's (4 cm voxels, an 80x45 camera, the realsense
-sensor model, whose depth is quantised to millimetres, so a 16UC1 image holds it exactly), but
+The recorded episode is conftest's small_episode (4 cm voxels, an 80x45 camera, the realsense
+sensor model, whose depth is quantised to millimetres, so a 16UC1 image holds it exactly);
 compiling it takes minutes on 2 CPU cores: those tests are slow. The bad bags and the exact
 round trip of every field use synthetic frames (no simulator) and take seconds.
 """
@@ -11,36 +11,27 @@ round trip of every field use synthetic frames (no simulator) and take seconds.
 import json
 from types import SimpleNamespace
 
-import jax
 import numpy as np
 import pytest
 
 import lgas_jax as lg
-from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.robot.bag import BagError
 from lgas_jax._src.robot.recording import record_episode
 from lgas_jax._src.robot.session import SensingSession
 from lgas_jax._src.sensing.labels import FREE, OCCUPIED
-from lgas_jax._src.sensing.noise import SENSOR_PRESETS
 
 import rosbag_writer as rw
 
 GRID = lg.GridConfig(voxel=0.04)
 CAM = lg.CameraConfig(width=80, height=45)
-CFG = SensingConfig(c_max=0.95, max_views=3, max_removals_per_view=2, min_block_score=0.25,
-                    grid=GRID, cam=CAM, sensor_noise=SENSOR_PRESETS["realsense"],
-                    keep_frames=True)
 
 
 @pytest.fixture(scope="module")
-def rec():
-    """A Recording of one noisy episode (random viewpoints, blocking-score removal: no net)."""
-    sc = lg.default_scene()
-    text = "show me behind the purple cylinder"
-    key = jax.random.PRNGKey(11)
-    res = run_episode(key, sc, text, method="Random", cfg=CFG, images=False)
-    r = record_episode(key, sc, res, CFG)
+def rec(small_episode):
+    """The Recording of conftest's small noisy episode (random viewpoints, blocking removal)."""
+    scene, key, cfg, res = small_episode
+    r = record_episode(key, scene, res, cfg)
     assert r.num_frames >= 3 and r.settings["zero_depth"] == "invalid"
     return r
 

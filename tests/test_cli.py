@@ -83,6 +83,19 @@ def test_demo_end_to_end(tmp_path):
         _png(out / s["files"][name])
     _png(out / "overview.png", (180, 320))
     assert ("SUCCESS" if s["success"] else "FAILED") in p.stdout
+    # the 3D scene: a frustum per viewpoint, the ROI box, and the observed ROI voxels as points
+    # whose share of the ROI is the episode's final coverage
+    import trimesh
+
+    glb = trimesh.load(out / s["files"]["scene_glb"])
+    frusta = sorted(k for k in glb.geometry if k.startswith("frustum_"))
+    assert frusta == sorted(f"frustum_v{i}" for i in range(s["unique_viewpoints"] + 1))
+    np.testing.assert_allclose(glb.geometry["roi_box"].bounds, s["roi"]["box"], atol=1e-6)
+    seen = len(glb.geometry["voxels_roi_seen"].vertices)
+    unseen = len(glb.geometry["voxels_roi_unseen"].vertices) if (
+        "voxels_roi_unseen" in glb.geometry) else 0
+    assert seen + unseen == s["roi"]["voxels"]
+    assert seen / (seen + unseen) == pytest.approx(s["final_coverage"], abs=1e-6)
 
 
 def test_bad_prompt_exits_2_with_one_line(tmp_path):

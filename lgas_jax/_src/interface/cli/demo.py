@@ -5,7 +5,7 @@ the prompt is parsed and grounded first (a bad prompt stops here, in seconds, be
 written or compiled); then the scene and I^0, the parsed anchor, direction and ROI, the planned
 episode (ONE jitted call: Alg. 2 runs inside it, so its steps become known together when it
 returns, after well under a second of planning), then every step, printed as its image is
-rendered and written, then the plots and ``summary.json``.
+rendered and written, then the plots, the 3D scene ``scene.glb`` and ``summary.json``.
 """
 
 from __future__ import annotations
@@ -26,8 +26,9 @@ HELP = "one sensing episode on the embedded scene, with images, plots and summar
 DESCRIPTION = ("Run the whole pipeline (paper Alg. 2) once: overview I0, prompt -> anchor + "
                "direction -> ROI, GMM-MPC viewpoints scored by the shipped ROI-ScoreNet, "
                "blocking-object removal, restoration. Prints every step and writes overview.png, "
-               "images/I01.png..., images.png (all images, ROI drawn), coverage.png, scene3d.png "
-               "and summary.json.")
+               "images/I01.png..., images.png (all images, ROI drawn), coverage.png, scene3d.png, "
+               "scene.glb (shelf, objects, ROI, camera frusta and observed voxels for any glTF "
+               "viewer) and summary.json.")
 
 
 def add_args(p) -> None:
@@ -112,6 +113,7 @@ def run(args) -> int:
     import jax
 
     from lgas_jax._src.interface.plots import episode as plots
+    from lgas_jax._src.interface.glb import export_glb
     from lgas_jax._src.runtime.fileio import atomic_write_json
     from lgas_jax._src.evaluation.runner import run_episode
     from lgas_jax._src.evaluation.runner import ground_prompt
@@ -188,12 +190,13 @@ def run(args) -> int:
          f"{res.robot_seconds:.1f} s")
 
     files.update(images_sheet="images.png", coverage_plot="coverage.png",
-                 scene_figure="scene3d.png", summary="summary.json")
+                 scene_figure="scene3d.png", scene_glb="scene.glb", summary="summary.json")
     res.prompt = prompt  # the episode got a ready Roi, so it does not know the words
     figs = plots.episode_figures(scene, res, cfg.cam, images, cfg.c_max)
     for key, name in (("images", "images_sheet"), ("coverage", "coverage_plot"),
                       ("scene", "scene_figure")):
         plots.save_figure(figs[key], os.path.join(out, files[name]))
+    export_glb(scene, os.path.join(out, files["scene_glb"]), res, cfg=cfg)
     wall = time.perf_counter() - t_start
     summary = dict(
         prompt=prompt, prompt_origin=origin, scene=where, scene_seed=args.scene_seed,

@@ -15,13 +15,16 @@ import numpy as np
 import pytest
 
 import lgas_jax as lg
-from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.robot.bag import BagError
-from lgas_jax._src.robot.recording import record_episode
-from lgas_jax._src.robot.session import SensingSession
-from lgas_jax._src.sensing.labels import FREE, OCCUPIED
 
-import rosbag_writer as rw
+pytest.importorskip("rosbags")  # the "ros" extra
+
+from lgas_jax._src.planning.config import SensingConfig  # noqa: E402
+from lgas_jax._src.robot.bag import BagError  # noqa: E402
+from lgas_jax._src.robot.recording import record_episode  # noqa: E402
+from lgas_jax._src.robot.session import SensingSession  # noqa: E402
+from lgas_jax._src.sensing.labels import FREE, OCCUPIED  # noqa: E402
+
+import rosbag_writer as rw  # noqa: E402
 
 GRID = lg.GridConfig(voxel=0.04)
 CAM = lg.CameraConfig(width=80, height=45)

@@ -281,8 +281,12 @@ class Bag:
 
 def _open(path):
     """An AnyReader over ``path`` (a ROS 2 bag folder, a .mcap/.db3 file's folder, a ROS 1 .bag)."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise ImportError("reading ROS bags needs the rosbags package: pip install "
+                          "'lgas-jax[ros]' (or pip install rosbags)") from None
 
     p = Path(os.fspath(path))
     if not p.exists():

@@ -93,6 +93,11 @@ def run(args) -> int:
     cfg = SensingConfig()
     if args.voxel is not None:
         cfg = cfg.replace(grid=GridConfig(voxel=args.voxel, extent=cfg.grid.extent))
+    try:
+        import rosbags  # noqa: F401
+    except ImportError:
+        raise UsageError("lgas sense: reading ROS bags needs the rosbags package: pip install "
+                         "'lgas-jax[ros]'") from None
     bag = read_bag(args.bag, depth=args.depth_topic, camera_info=args.camera_info_topic,
                    masks=args.mask_topic, rgb=args.rgb_topic, pose=args.pose_topic,
                    world_frame=args.world_frame, camera_frame=args.camera_frame,

@@ -76,14 +76,15 @@ def transform(m, ns: int, parent: str, child: str):
 
 def write_bag(path, rec, *, pose="topic", depth_encoding="16UC1", mask_encoding="32SC1",
               t0=100.0, dt=0.5, mask_offset=0.003, pose_offset=-0.002, stray_depth=True,
-              skip=(), info_size=None, info_d=(0.0,) * 5, storage="sqlite3"):
+              skip=(), info_size=None, info_d=(0.0,) * 5, mask_scale=1, storage="sqlite3"):
     """Write ``rec`` (a Recording) to a new bag folder ``path``; returns the frame stamps (ns).
 
     pose: "topic" (PoseStamped on /camera/pose), "tf" (/tf + /tf_static) or None; stamps of
     frame i are t0 + i * dt, the masks' and poses' offset by mask_offset / pose_offset s;
     stray_depth: one more depth image between frames 0 and 1, with no mask (a real camera
     runs faster than the detector); skip: topics not to write; info_size: (w, h) for a
-    CameraInfo of another resolution; mask_encoding 16UC1: ids + 1, 0 = none."""
+    CameraInfo of another resolution; mask_scale: masks at that many times the resolution;
+    mask_encoding 16UC1: ids + 1, 0 = none."""
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     stamps = [int(round((t0 + i * dt) * 1e9)) for i in range(rec.num_frames)]
     with Writer(path, version=9, storage_plugin=plugin) as w:
@@ -117,6 +118,7 @@ def write_bag(path, rec, *, pose="topic", depth_encoding="16UC1", mask_encoding=
                 d = d.astype(np.float32)
             m = rec.labels[i]
             m = (m + 1).astype(np.uint16) if mask_encoding == "16UC1" else m.astype(np.int32)
+            m = np.repeat(np.repeat(m, mask_scale, 0), mask_scale, 1)
             pw = rec.pose[i].astype(np.float64)
             put(INFO, camera_info(rec.intrinsics, ns, *(info_size or (None, None)), info_d), ns)
             if pose == "topic":

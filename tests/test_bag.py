@@ -107,6 +107,25 @@ def test_synthetic_frames_round_trip_exactly(synth, tmp_path, pose, storage):
     assert (seen == FREE).sum() > 100 and (seen == OCCUPIED).sum() > 10  # something was seen
 
 
+def test_a_ros1_bag_reads_like_the_ros2_bag(synth, tmp_path):
+    """The same frames from a ROS 1 .bag (converted with rosbags) as from the ROS 2 bag."""
+    from pathlib import Path
+
+    from rosbags.convert import convert
+
+    rw.write_bag(tmp_path / "ros2", synth, pose="tf")
+    convert([tmp_path / "ros2"], Path(tmp_path / "run.bag"), "sqlite3", 8, None, "file", rw.TS,
+            None, [], [], [], [])
+    kw = dict(depth=rw.DEPTH, camera_info=rw.INFO, masks=rw.MASKS, rgb=rw.RGB,
+              world_frame="world")
+    a, b = lg.read_bag(tmp_path / "ros2", **kw), lg.read_bag(tmp_path / "run.bag", **kw)
+    assert len(a) == len(b) == 3 and a.intrinsics == b.intrinsics
+    for fa, fb in zip(a, b):
+        assert fa.stamp == fb.stamp
+        for x, y in zip(fa[1:], fb[1:]):
+            np.testing.assert_array_equal(x, y)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("pose,depth_enc,mask_enc,storage", [
     ("topic", "16UC1", "32SC1", "sqlite3"), ("tf", "16UC1", "16UC1", "mcap"),
@@ -168,15 +187,18 @@ BAD = [
     ("no camera info", dict(skip=(rw.INFO,)), {}, ["no camera_info topic"]),
     ("wrong type", {}, dict(camera_info=rw.DEPTH), ["carries sensor_msgs/msg/Image"]),
     ("wrong encoding", dict(depth_encoding="rgb8"), {}, ["'rgb8'", "16UC1"]),
-    ("unsynchronised", dict(mask_offset=0.8), {}, ["no depth image has a mask image within tolerance", "100.800"]),
+    ("unsynchronised", dict(mask_offset=0.8), {},
+     ["no depth image has a mask image within tolerance", "100.800"]),
     ("camera info of another size", dict(info_size=(160, 90)), {}, ["160x90", "80x45"]),
+    ("masks of another size", dict(mask_scale=2), {}, ["differ in size", "160x90", "80x45"]),
     ("distortion", dict(info_d=(0.1, 0, 0, 0, 0)), {}, ["distortion", "rectified"]),
     ("no pose frame", dict(pose="tf"), dict(pose=None, world_frame="map"),
      ["'map'", "robot_base", "world"]),
     ("tf without the link", dict(pose="tf", skip=("/tf",)), dict(pose=None, world_frame="world"),
      ["separate transform trees"]),
     ("no tf at all", dict(pose=None), dict(pose=None, world_frame="world"), ["/tf"]),
-    ("pose stamps far off", dict(pose_offset=0.3), {}, ["has a pose within tolerance 0.01 s", "100.300"]),
+    ("pose stamps far off", dict(pose_offset=0.3), {},
+     ["has a pose within tolerance 0.01 s", "100.300"]),
 ]
 
 

@@ -179,7 +179,7 @@ class _TfTree:
             if f not in known:
                 raise BagError(f"the {role} {f!r} is not in the bag's /tf or /tf_static; its "
                                f"frames are {known}" if known else
-                               f"the bag's /tf and /tf_static hold no transform; pass pose=TOPIC")
+                               "the bag's /tf and /tf_static hold no transform; pass pose=TOPIC")
         if not set(self._chain(world)) & set(self._chain(camera)):
             raise BagError(f"the frames {world!r} and {camera!r} are in separate transform trees "
                            f"(roots {self._chain(world)[-1]!r} and {self._chain(camera)[-1]!r}); "
@@ -401,7 +401,7 @@ def read_bag(path, *, depth: str, camera_info: str, masks: str | None = None,
         wanted = {t for t in (depth, camera_info, masks, rgb, pose) if t} | set(tf_topics)
         stamps = {r: [] for r in ("depth", "masks", "rgb")}
         role_of = {topics[r]: r for r in ("depth", "masks", "rgb") if topics[r]}
-        infos, poses, tree, frame_ids, hw = [], [], _TfTree(), set(), None
+        infos, poses, tree, frame_ids, sizes = [], [], _TfTree(), set(), {}
         cons = [c for c in reader.connections if c.topic in wanted]
         for con, _, raw in reader.messages(connections=cons):
             msg = reader.deserialize(raw, con.msgtype)
@@ -410,14 +410,9 @@ def read_bag(path, *, depth: str, camera_info: str, masks: str | None = None,
                 table = {"depth": DEPTH_ENCODINGS, "masks": MASK_ENCODINGS,
                          "rgb": RGB_ENCODINGS}[role]
                 _check_encoding(msg, table, con.topic, role)
-                size = (int(msg.height), int(msg.width))
+                sizes.setdefault((int(msg.height), int(msg.width)), con.topic)
                 if role == "depth":
-                    hw = hw or size
                     frame_ids.add(msg.header.frame_id.lstrip("/"))
-                if hw is not None and size != hw:
-                    raise BagError(f"{con.topic}: a {size[1]}x{size[0]} image among "
-                                   f"{hw[1]}x{hw[0]} depth images; masks and colour must be "
-                                   "registered to the depth image (same size)")
                 stamps[role].append(_stamp_ns(msg))
             elif con.topic == camera_info:
                 infos.append(msg)
@@ -434,6 +429,11 @@ def read_bag(path, *, depth: str, camera_info: str, masks: str | None = None,
 
     if not stamps["depth"]:
         raise BagError(f"depth topic {depth!r} has no messages")
+    if len(sizes) > 1:  # masks and colour are read pixel for pixel with the depth
+        raise BagError("the images differ in size (" + ", ".join(
+            f"{t}: {w}x{h}" for (h, w), t in sizes.items()) + "); depth, masks and colour "
+            "must be registered to one another at one resolution")
+    hw = next(iter(sizes))
     intr = _intrinsics(infos, camera_info, hw, allow_distortion)
     if camera_frame is None and pose is not None:
         camera_frame = next(iter(frame_ids)) if len(frame_ids) == 1 else None

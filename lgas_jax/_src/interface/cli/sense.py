@@ -8,6 +8,7 @@ the camera to are printed and written to ``OUT/sense.json``.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 
@@ -93,11 +94,9 @@ def run(args) -> int:
     cfg = SensingConfig()
     if args.voxel is not None:
         cfg = cfg.replace(grid=GridConfig(voxel=args.voxel, extent=cfg.grid.extent))
-    try:
-        import rosbags  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("rosbags") is None:
         raise UsageError("lgas sense: reading ROS bags needs the rosbags package: pip install "
-                         "'lgas-jax[ros]'") from None
+                         "'lgas-jax[ros]'")
     bag = read_bag(args.bag, depth=args.depth_topic, camera_info=args.camera_info_topic,
                    masks=args.mask_topic, rgb=args.rgb_topic, pose=args.pose_topic,
                    world_frame=args.world_frame, camera_frame=args.camera_frame,

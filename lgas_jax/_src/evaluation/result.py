@@ -104,21 +104,23 @@ def episode_images(scene: Scene, result: EpisodeResult, cfg: SensingConfig) -> l
             for sc, view, _, _ in episode_shots(scene, result)]
 
 
-def episode_belief(scene: Scene, result: EpisodeResult, cfg: SensingConfig):
+def episode_belief(scene: Scene, result: EpisodeResult, cfg: SensingConfig, depths=None):
     """The belief S^n after the episode (a VoxelState on cfg.grid): every image of
     ``episode_shots`` integrated as the episode did (I^0 only with cfg.integrate_overview),
-    from the frames the episode kept (cfg.keep_frames), else re-rendered at cfg.cam without
-    sensor noise (for a noisy episode that is the belief a perfect sensor would have built)."""
+    from ``depths`` (1 + n_steps (H, W) z-depths the caller rendered already), else the
+    frames the episode kept (cfg.keep_frames), else re-rendered at cfg.cam without sensor
+    noise (for a noisy episode that is the belief a perfect sensor would have built)."""
     from lgas_jax._src.sensing.voxels import init_grid, integrate
 
     rec = result.record
-    kept = getattr(rec, "frame_depth", None) is not None
+    kept = depths is not None or getattr(rec, "frame_depth", None) is not None
+    depths = rec.frame_depth if depths is None and kept else depths
     step = jax.jit(integrate, static_argnums=(3, 4))
     state = init_grid(scene, cfg.grid)
     zero_free = cfg.sensor_noise is None or not kept
     for i, (sc, view, _, _) in enumerate(episode_shots(scene, result)):
         if i == 0 and not cfg.integrate_overview:
             continue
-        depth = rec.frame_depth[i] if kept else render_lib.render_jit(sc, view, cfg.cam).depth
+        depth = depths[i] if kept else render_lib.render_jit(sc, view, cfg.cam).depth
         state = step(state, depth, view, cfg.cam, zero_free)
     return state

@@ -113,6 +113,7 @@ def run(args) -> int:
     import jax
 
     from lgas_jax._src.interface.plots import episode as plots
+    from lgas_jax._src.evaluation.result import episode_belief
     from lgas_jax._src.interface.glb import export_glb
     from lgas_jax._src.runtime.fileio import atomic_write_json
     from lgas_jax._src.evaluation.runner import run_episode
@@ -139,7 +140,8 @@ def run(args) -> int:
 
     v0 = np.asarray(initial_viewpoint(scene, cfg.views))
     files = {"overview": "overview.png"}
-    overview = np.asarray(render(scene, v0, cfg.cam).rgb)
+    r0 = render(scene, v0, cfg.cam)
+    overview, depths = np.asarray(r0.rgb), [r0.depth]  # the depths: scene.glb's belief
     plots.save_image(os.path.join(out, files["overview"]), overview)
     _say(f"I0: overview from v0 {_vec(v0[:3])} looking at {_vec(v0[3:])} -> "
          f"{os.path.join(out, files['overview'])}")
@@ -171,7 +173,9 @@ def run(args) -> int:
     for s in range(int(rec.n_steps)):
         vi, removed = int(res.step_view[s]), int(res.removed[s])
         view = np.asarray(res.views[vi])
-        img = np.asarray(render(scene.with_active(rec.step_active[s]), view, cfg.cam).rgb)
+        r = render(scene.with_active(rec.step_active[s]), view, cfg.cam)
+        img = np.asarray(r.rgb)
+        depths.append(r.depth)
         name = f"images/I{s + 1:02d}.png"
         plots.save_image(os.path.join(out, name), img)
         images.append(img), views.append(view)
@@ -196,7 +200,10 @@ def run(args) -> int:
     for key, name in (("images", "images_sheet"), ("coverage", "coverage_plot"),
                       ("scene", "scene_figure")):
         plots.save_figure(figs[key], os.path.join(out, files[name]))
-    export_glb(scene, os.path.join(out, files["scene_glb"]), res, cfg=cfg)
+    t0 = time.perf_counter()
+    export_glb(scene, os.path.join(out, files["scene_glb"]), res,
+               state=episode_belief(scene, res, cfg, depths), cfg=cfg)
+    glb_s = time.perf_counter() - t0
     wall = time.perf_counter() - t_start
     summary = dict(
         prompt=prompt, prompt_origin=origin, scene=where, scene_seed=args.scene_seed,
@@ -213,7 +220,7 @@ def run(args) -> int:
         v0=v0.tolist(), steps=steps,
         seconds=dict(parse=parse_s, compile=res.compile_seconds,
                      planning=res.planning_seconds, robot_modelled=res.robot_seconds,
-                     robot_breakdown=res.robot_breakdown, demo_wall=wall),
+                     robot_breakdown=res.robot_breakdown, scene_glb=glb_s, demo_wall=wall),
         images=[files["overview"]] + [s["image"] for s in steps], files=files,
         config=cfg.to_dict())
     atomic_write_json(os.path.join(out, files["summary"]), summary)

@@ -25,7 +25,9 @@ from lgas_jax._src.planning.gmm import GMMState, MPCConfig, cem_mpc, get_optimiz
 from lgas_jax._src.language import (DIRECTIONS, Command, PromptError, Roi, describe, ground,
                                     make_prompt, parse_prompt, roi_box, roi_for, roi_from_prompt,
                                     roi_mask)
-from lgas_jax._src.data.samples import DatasetError, Samples, generate_dataset, load_split
+from lgas_jax._src.data.samples import (DatasetError, Samples, check_dataset, generate_dataset,
+                                        load_split)
+from lgas_jax._src.runtime.fileio import DiskFullError, FolderBusyError
 
 from lgas_jax._src.models.checkpoint import load_checkpoint, load_scorenet
 from lgas_jax._src.runtime.distributed import make_mesh
@@ -36,7 +38,9 @@ from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.interface.plots.episode import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.interface.plots.scene import scene_figure
+from lgas_jax._src.interface.glb import export_glb
 from lgas_jax._src.models.predict import predict_coverage, viewpoint_scorer
+from lgas_jax._src.robot.bag import Bag, BagError, BagFrame, read_bag
 from lgas_jax._src.robot.detections import Detection
 from lgas_jax._src.robot.frames import FrameError, Intrinsics, SessionError
 from lgas_jax._src.sensing.noise import SENSOR_PRESETS, SensorNoise, apply_sensor_noise
@@ -55,7 +59,7 @@ _PHYSICS = ("SettleReport", "settle_mjx", "settle_mujoco", "to_mjx", "world_pose
 def __getattr__(name):
     # evaluate is loaded on first use, so ``python -m lgas_jax._src.evaluation.evaluate`` (which
     # imports this package first) runs its module cleanly as a script
-    if name in ("evaluate", "EvalResult"):
+    if name in ("evaluate", "evaluate_into", "EvalResult"):
         from lgas_jax._src.evaluation import evaluate as _evaluate
 
         return getattr(_evaluate, name)

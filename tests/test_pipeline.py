@@ -173,6 +173,7 @@ def test_futile_removals_closed_form():
     assert not futile_removals(view, last, gain, off).any()
 
 
+@pytest.mark.slow  # two more compiles (another SensingConfig) and six episodes
 def test_rule_off_repeats_futile_removals(tasks, nets, episodes):
     """Without the rule (min_removal_gain 0, the literal Alg. 2) VB removes again what gained
     nothing from close by; with it (the episodes fixture) it never does."""

@@ -237,9 +237,10 @@ def test_evaluate_killed_at_random_moments_continues_to_the_same_table(ref):
     rng = np.random.default_rng(2929)
     d = ref["base"] / "eval_kill"
     kills = 0
-    for _ in range(2):  # killed twice at later and later chunks, then finished
+    for k in range(2):  # killed twice, the resumed run after a chunk more, then finished
+        left = W.EVAL_SCENES - _chunks_done(d)()
         kills += _kill_during(["evaluate", d], ref["env"], _chunks_done(d),
-                              int(rng.integers(0, max(1, W.EVAL_SCENES - _chunks_done(d)()))),
+                              int(rng.integers(min(k, left - 1), max(1, left))),
                               float(rng.uniform(0, unit)))
     r = _run(["evaluate", d], ref["env"])
     assert r.returncode == 0, r.stderr

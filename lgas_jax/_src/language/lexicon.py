@@ -22,7 +22,7 @@ _DIRECTION_TABLE = (
     ("right", 1, -1, (("right",), ("rightward",), ("rightwards",), ("righthand",))),
     ("behind", 0, +1, (("behind",), ("back",), ("rear",), ("beyond",), ("far", "side"),
                        ("backside",), ("further", "back"), ("farther", "back"))),
-    ("front", 0, -1, (("front",), ("near", "side"), ("fore",))),
+    ("front", 0, -1, (("front",), ("near", "side"), ("fore",), ("ahead",), ("before",))),
 )
 DIRECTIONS: tuple[str, ...] = tuple(row[0] for row in _DIRECTION_TABLE)
 DIRECTION_AXIS: tuple[int, ...] = tuple(row[1] for row in _DIRECTION_TABLE)
@@ -30,12 +30,24 @@ DIRECTION_SIGN: tuple[int, ...] = tuple(row[2] for row in _DIRECTION_TABLE)
 DIRECTION_KEYWORDS: dict[tuple[str, ...], str] = {
     kw: row[0] for row in _DIRECTION_TABLE for kw in row[3]}
 
+# Keywords that take the anchor right after them ("behind the can"); the others need "of"/"from"
+# ("left of the can", "in front of the can") and without it describe or select ("the left can").
+PREPOSITION_KEYWORDS = frozenset({"behind", "beyond", "before"})
+
 # Spatial words a person may use that we do not support (yet): a clear error beats a guess.
 UNSUPPORTED_DIRECTIONS = frozenset({
     "above", "below", "under", "underneath", "beneath", "over", "top", "atop", "bottom",
-    "beside", "next", "near", "nearby", "between", "around", "inside", "within", "among",
-    "up", "down", "upward", "downward", "close", "closer", "opposite", "across", "along"})
+    "around", "inside", "within", "among", "up", "down", "upward", "downward", "opposite",
+    "across", "along"})
+# Words that place a region next to an object without saying on which side ("beside the mug",
+# "to the side of the mug"): as a region we ask which side; after an object they relate it
+# ("the bottle next to the mug").
+SIDE_WORDS = frozenset({"beside", "next", "near", "nearby", "close", "closer", "side", "by",
+                        "alongside", "adjacent"})
 DIRECTION_HINT = "left of, right of, behind, or in front of"
+REGION_HINT = ("left of, right of, behind or in front of an object (or two of them: \"behind "
+               "and to the left of\"), between two objects, or a part of the shelf (\"the back "
+               "of the shelf\", \"the whole shelf\")")
 # How messages say "<direction> <object>".
 DIRECTION_PHRASE = {"left": "to the left of", "right": "to the right of", "behind": "behind",
                     "front": "in front of"}
@@ -44,11 +56,42 @@ DIRECTION_PHRASE = {"left": "to the left of", "right": "to the right of", "behin
 # after it ("-hand side of", "of", "from").
 DIRECTION_PREFIX = frozenset({"to", "on", "at", "in", "towards", "toward", "from"})
 DIRECTION_SUFFIX_1 = frozenset({"hand"})
-DIRECTION_SUFFIX_2 = frozenset({"side", "sides", "part", "end"})
+DIRECTION_SUFFIX_2 = frozenset({"side", "sides", "part", "end", "corner", "half", "edge",
+                                "section", "wall"})
 DIRECTION_SUFFIX_3 = frozenset({"of", "from"})
 # "right" is an intensifier before another direction ("right behind", "right in front of").
 INTENSIFIER_NEXT = frozenset({"next", "beside", "by", "there", "here", "now", "away", "above",
                               "below", "under", "over", "near", "at", "into", "inside"})
+
+# ---- referring expressions: words that single out one of several look-alikes --------------
+# "the leftmost can" -> the can furthest left; "the rearmost box" -> the one furthest back.
+SUPERLATIVE_DIRECTIONS = {"leftmost": "left", "rightmost": "right", "frontmost": "front",
+                          "foremost": "front", "backmost": "behind", "rearmost": "behind",
+                          "hindmost": "behind", "furthermost": "behind"}
+# "furthest/farthest" + a direction ("the can furthest to the left") selects along it.
+FARTHEST = frozenset({"furthest", "farthest"})
+ORDINALS = {"first": 0, "1st": 0, "second": 1, "2nd": 1, "third": 2, "3rd": 2, "fourth": 3,
+            "4th": 3, "fifth": 4, "5th": 4}
+# What "closest to ..." / "farthest from ..." measure from when it is not an object: the
+# viewer, who looks into the shelf from its front (-x).
+VIEWER_WORDS = frozenset({"me", "us", "you", "camera", "robot", "viewer", "front", "here",
+                          "eye", "eyes", "lens"})
+# Relations to another object that pick the closest ("the can next to the mug").
+NEAR_WORDS = {("next", "to"): 2, ("close", "to"): 2, ("closest", "to"): 2, ("nearest", "to"): 2,
+              ("adjacent", "to"): 2, ("alongside", "of"): 2, ("beside",): 1, ("besides",): 1,
+              ("near",): 1, ("nearby",): 1, ("alongside",): 1, ("closest",): 1,
+              ("nearest",): 1, ("by",): 1}
+NEAREST = frozenset({"closest", "nearest"})
+BETWEEN_WORDS = frozenset({"between", "betwixt"})
+SHELF_NOUNS = frozenset({"shelf", "shelves", "cabinet", "rack", "cupboard", "shelving",
+                         "compartment"})
+WHOLE_WORDS = frozenset({"whole", "entire", "all", "full", "complete", "everything"})
+# A prompt that adds to the last region instead of replacing it ("and behind the mug too").
+ADDITIVE_WORDS = frozenset({"too", "also", "additionally", "plus"})
+# Fillers allowed between an object and what describes it ("the can that is on the left").
+FILLERS = frozenset({"that", "which", "is", "'s", "are", "sitting", "standing", "placed",
+                     "located", "lying", "right", "just", "directly", "immediately",
+                     "counting", "starting", "seen", "as", "when", "looking", "viewed"})
 
 # ---- object words ----------------------------------------------------------------------------
 COLORS: dict[str, str] = {name: name for name in catalog.COLOR_NAMES}
@@ -128,13 +171,14 @@ FUNCTION_WORDS = frozenset({
     "thank", "and", "or", "but", "so", "then", "because", "while", "where", "when", "why", "how",
     "if", "of", "for", "with", "by", "about", "into", "onto", "at", "in", "on", "to", "from", "up",
     "not", "n't", "no", "ca", "wo", "lies", "lie", "lying", "hidden", "hide", "hiding", "hides",
-    "blocking", "out", "just", "also", "now", "again",
+    "blocking", "out", "just", "also", "now", "again", "right", "straight",
     "better", "good", "closer", "close", "quick", "quickly", "exactly", "directly", "immediately",
     "somewhere", "anywhere", "everywhere", "camera", "photograph", "capture", "focus", "point",
     "turn", "pan", "zoom", "search", "reveal", "uncover", "discover", "is", "there's", "what's",
     "hey", "ok", "okay", "robot", "kindly", "mind", "able", "try", "clear", "visible", "seen",
     "lies", "located", "placed", "put", "sitting", "sits", "stands", "whats",
-    "happening", "going", "inside", "i'd", "i'm", "let's", "than", "as", "also", "too", "yes"})
+    "happening", "going", "inside", "i'd", "i'm", "let's", "than", "as", "also", "too", "yes",
+    "counting", "starting", "viewed"})
 
 # A handful of very common English words, only to tell "not English" from "no direction".
 COMMON_ENGLISH = frozenset({

@@ -22,9 +22,9 @@ from lgas_jax._src.planning.blocking import (blocking_order, blocking_order_padd
 from lgas_jax._src.data.datagen import SampleConfig, make_samples
 from lgas_jax._src.planning.gmm import REGISTRY as OPTIMIZERS
 from lgas_jax._src.planning.gmm import GMMState, MPCConfig, cem_mpc, get_optimizer, gmm_mpc, random_search
-from lgas_jax._src.language import (DIRECTIONS, Command, PromptError, Roi, describe, ground,
-                                    make_prompt, parse_prompt, roi_box, roi_for, roi_from_prompt,
-                                    roi_mask)
+from lgas_jax._src.language import (DIRECTIONS, Command, PromptError, Ref, Request, Roi,
+                                    describe, ground, make_prompt, make_request, parse_prompt,
+                                    roi_box, roi_for, roi_from_prompt, roi_mask, roi_region)
 from lgas_jax._src.data.samples import DatasetError, Samples, generate_dataset, load_split
 
 from lgas_jax._src.models.checkpoint import load_checkpoint, load_scorenet

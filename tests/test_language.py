@@ -240,7 +240,7 @@ BAD = [
     ("to the left of the white mug", "unknown_object", "The scene has"),
     ("behind the purple cylinder", "ambiguous", "the large cylinder"),
     ("above the ball", "unsupported_direction", "not supported"),
-    ("behind the ball and left of the marker", "multiple_directions", "one direction"),
+    ("behind the ball and left of the marker", "multiple_directions", "one region at a time"),
 ]
 
 

@@ -169,30 +169,34 @@ def check_one_scene(scene) -> None:
                          "it (scenes[i]) or use evaluate() for batches")
 
 
-def ground_prompt(prompt, scene, grid, backend: str = "auto"):
-    """(Roi, Command or None) of a prompt (str) or a ready Roi (paper §III-B)."""
-    from lgas_jax._src.language import Roi, ground, parse_prompt, roi_for, scene_vocabulary
+def ground_prompt(prompt, scene, grid, backend: str = "auto", after=None):
+    """(Roi, Command or None) of a prompt (str) or a ready Roi (paper §III-B); after: the
+    previous prompt's Roi (or EpisodeResult), which a follow-up refers back to."""
+    from lgas_jax._src.language import Roi
+    from lgas_jax._src.language.roi import prompt_roi
 
     if isinstance(prompt, Roi):
         if tuple(np.shape(prompt.mask)) != grid.shape:
             raise ValueError(f"the Roi mask has shape {np.shape(prompt.mask)}, the grid "
                              f"{grid.shape}")
         return prompt, None
-    cmd = parse_prompt(prompt, backend=backend, vocabulary=scene_vocabulary(scene))
-    return roi_for(scene, ground(scene, cmd), cmd.direction, grid), cmd
+    after = getattr(after, "roi", after)  # an EpisodeResult gives its Roi
+    return prompt_roi(prompt, scene, grid, backend=backend, after=after)
 
 
 def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
                 cfg: SensingConfig | None = None, nets: dict | None = None,
                 allow_untrained: bool = False, images: bool = True, backend: str = "auto",
-                robot: RobotTimeModel = ROBOT) -> EpisodeResult:
+                robot: RobotTimeModel = ROBOT, after=None) -> EpisodeResult:
     """Language-guided active sensing of ONE scene (paper Alg. 2) with a registry ``method``.
 
     key: PRNG key (same key, same episode); prompt: e.g. "show me behind the purple cylinder"
     (or a ready ``Roi``); method: a key of ``METHODS``; cfg: SensingConfig; nets: optional
     {"roi"|"scene": (net, variables)} instead of the weights shipped in lgas_jax/weights/
     (``load_scorenet``); allow_untrained: run a learned method with a random net when no
-    weights are shipped (warns); images: re-render I^0..I^n; backend: prompt parser backend.
+    weights are shipped (warns); images: re-render I^0..I^n; backend: prompt parser backend;
+    after: the previous episode's EpisodeResult (or its Roi) for a follow-up prompt that
+    refers back ("now to its left", "the other one", "and behind the mug too").
     Raises ValueError (unknown method: lists the registry; bad config), PromptError (prompt).
     """
     m = methods_lib.get_method(method)
@@ -206,7 +210,7 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
         raise TypeError(f"cfg must be a SensingConfig, got {type(cfg).__name__}")
     check_one_scene(scene)
     t0 = time.perf_counter()
-    roi, cmd = ground_prompt(prompt, scene, cfg.grid, backend)
+    roi, cmd = ground_prompt(prompt, scene, cfg.grid, backend, after)
     parse_s = time.perf_counter() - t0
     scorer, variables = methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
     args = episode_args(key, scene, roi.box, roi.mask, variables, m.policy)

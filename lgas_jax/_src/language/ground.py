@@ -312,7 +312,8 @@ def _select(cands, select, phrase) -> list[Obj]:
     if rank >= len(order):
         raise PromptError(
             f"There are only {len(order)} objects that fit \"{phrase}\", so none is the "
-            f"{_ORDINAL_WORDS[min(rank, 4)]} from the {'back' if direction == 'behind' else direction}.",
+            f"{_ORDINAL_WORDS[min(rank, 4)]} from the "
+            f"{'back' if direction == 'behind' else direction}.",
             "no_match", candidates=[o.slot for o in order])
     v = [_key(o, direction) for o in order]
     close = [o for o, x in zip(order, v) if abs(x - v[rank]) < SELECT_GAP]
@@ -330,7 +331,8 @@ def _relate(objs, cands, ref, last, frame, example, phrase) -> list[Obj]:
         if not side:
             raise PromptError(
                 f"No object that fits \"{phrase}\" is {lx.DIRECTION_PHRASE[name]} "
-                f"\"{other.text}\". Say which one, e.g. \"{frame.format(_refer_any(objs, cands, phrase))}\".",
+                f"\"{other.text}\". Say which one, e.g. "
+                f"\"{frame.format(_refer_any(objs, cands, phrase))}\".",
                 "no_match", candidates=[o.slot for o in cands])
         cands = side
     if len(cands) <= 1:

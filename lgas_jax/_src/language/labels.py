@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from lgas_jax._src.scene import catalog
 from lgas_jax._src.language import lexicon as lx
 from lgas_jax._src.language.errors import PromptError
@@ -41,9 +43,10 @@ def label_words(label: str) -> tuple[str, ...]:
 
 
 def label_object(obj_id: int, label: str, color: str | None = None,
-                 volume: float = math.nan, height: float = math.nan) -> Obj:
-    """An ``Obj`` (ground.py) for one detection: id, label text, optional colour word and
-    optional size measures (m^3, m; NaN = unknown). Raises ValueError for a label without a
+                 volume: float = math.nan, height: float = math.nan, pos=None) -> Obj:
+    """An ``Obj`` (ground.py) for one detection: id, label text, optional colour word,
+    optional size measures (m^3, m; NaN = unknown) and optional centre (3,) in metres (for
+    "the left one", "the can next to the mug"). Raises ValueError for a label without a
     word or an unknown colour."""
     words = label_words(label)
     if not words:
@@ -70,7 +73,9 @@ def label_object(obj_id: int, label: str, color: str | None = None,
                             size_lo=(0.0, 0.0, 0.0), size_hi=(0.0, 0.0, 0.0),
                             large=sizes[0] if sizes else None,
                             colors=(color,) if color else ())
-    return Obj(int(obj_id), color, item, float(volume), float(height))
+    if pos is not None:
+        pos = tuple(float(v) for v in np.asarray(pos, np.float64).reshape(3))
+    return Obj(int(obj_id), color, item, float(volume), float(height), pos)
 
 
 def labels_vocabulary(objs) -> tuple[str, ...]:
@@ -81,9 +86,10 @@ def labels_vocabulary(objs) -> tuple[str, ...]:
     return tuple(sorted(words))
 
 
-def ground_labels(anchor, objs) -> int:
+def ground_labels(anchor, objs, *, last: int | None = None) -> int:
     """Id of the detection an anchor (a Command, a phrase or its words) names, by the rules of
-    ``ground`` over ``objs`` (a list of ``label_object`` results). Raises PromptError."""
+    ``ground`` over ``objs`` (a list of ``label_object`` results); last: the previous anchor's
+    id ("it", "the other one"). Raises PromptError."""
     if not objs:
         raise PromptError("No objects were detected to look from.", "empty_scene")
-    return ground_objects(list(objs), anchor)
+    return ground_objects(list(objs), anchor, last=last)

@@ -12,13 +12,13 @@ clear margins (``GEN_MARGIN``), so that a person would agree with it.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import numpy as np
 
 from lgas_jax._src.language import lexicon as lx
 from lgas_jax._src.language.errors import PromptError
-from typing import NamedTuple
-
 from lgas_jax._src.language.ground import describable_slots, scene_objects
 from lgas_jax._src.language.parse import region_name
 from lgas_jax._src.language.roi import roi_nonempty, roi_region

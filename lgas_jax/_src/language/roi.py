@@ -271,10 +271,19 @@ def roi_from_prompt(text, scene, grid: GridConfig | None = None, *, backend: str
     actionable message for every bad prompt (including an empty ROI); its examples are
     prompts that work on this scene.
     """
+    return prompt_roi(text, scene, grid, backend=backend, offset=offset, after=after)[0]
+
+
+def prompt_roi(text, scene, grid: GridConfig | None = None, *, backend: str = "auto",
+               offset: float = 0.0, after: Roi | None = None):
+    """``roi_from_prompt`` that also returns the parsed Command: (Roi, Command)."""
+    if after is not None and not isinstance(after, Roi):
+        raise TypeError(f"after must be the Roi of the previous prompt, got "
+                        f"{type(after).__name__}")
     objs = scene_objects(scene)
     example = example_prompt(objs, scene.shelf_lo, scene.shelf_hi)
     cmd = parse_prompt(text, backend=backend, vocabulary=scene_vocabulary(scene),
                        example=example, follow_up=after is not None)
     kind, anchors, directions = ground_request(objs, cmd, after, example)
     roi = roi_region(scene, kind, anchors, directions, grid, offset)
-    return combine(after, roi) if cmd.additive and after is not None else roi
+    return (combine(after, roi) if cmd.additive and after is not None else roi), cmd

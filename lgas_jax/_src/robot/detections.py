@@ -106,14 +106,16 @@ def update_extents(extents: dict, points, point_object, ids) -> dict:
 
 def grounding_objects(dets, extents: dict, voxel: float) -> list:
     """``label_object`` of each detection, with volume and height of its points' box (each
-    side one voxel longer: the points are voxel centres); NaN where it was never seen."""
+    side one voxel longer: the points are voxel centres; NaN where it was never seen) and its
+    centre (given, else of that box; None where neither is known)."""
     objs = []
     for d in dets:
         vol = height = math.nan
         if d.id in extents:
             size = extents[d.id][1] - extents[d.id][0] + voxel
             vol, height = float(np.prod(size)), float(size[2])
-        objs.append(label_object(d.id, d.label, d.color, vol, height))
+        pos = anchor_centre(d, extents) if d.centre is not None or d.id in extents else None
+        objs.append(label_object(d.id, d.label, d.color, vol, height, pos))
     return objs
 
 

@@ -14,9 +14,10 @@ The robot drives; the session holds the belief S^t, the ROI and the last frame, 
 It runs the simulator pipeline's own pieces: the belief update is ``voxels.integrate_rt`` (the
 rule of ``integrate``), the object points ``blocking.object_points_rt``, the scores
 ``blocking_scores`` and ``blocking_order`` with the SensingConfig's thresholds, the plan
-``pipeline.episode.plan_viewpoint`` over ROI-ScoreNet, the ROI ``language.roi_box/roi_mask``
-grounded by ``language.labels.ground_labels``. The grid is the SensingConfig's (and must be the
-net's), anchored at the interior's front-bottom-centre like a simulated shelf's. Every input
+``pipeline.episode.plan_viewpoint`` over ROI-ScoreNet, the ROI ``language.roi_region``
+grounded by ``language.ground_request`` over the detections (``language.labels``); a later
+prompt may refer back to the last one ("now to its left", "the other one"). The grid is the
+SensingConfig's (and must be the net's), anchored at the interior's front-bottom-centre like a simulated shelf's. Every input
 is checked first; a refused call raises SessionError / FrameError / PromptError (all
 ValueError) and leaves the session as it was.
 """
@@ -32,8 +33,9 @@ from flax import struct
 
 from lgas_jax._src.planning.blocking import blocking_order, blocking_scores, object_points_rt
 from lgas_jax._src.geometry.camera import camera_pose
-from lgas_jax._src.language import PromptError, Roi, parse_prompt, roi_box, roi_mask
-from lgas_jax._src.language.labels import ground_labels, labels_vocabulary
+from lgas_jax._src.language import (
+    Roi, combine, example_prompt, ground_request, parse_prompt, roi_region)
+from lgas_jax._src.language.labels import labels_vocabulary
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.planning.episode import plan_viewpoint
 from lgas_jax._src.planning.scorers import Scorer
@@ -63,12 +65,6 @@ def _integrate(state, depth, rotation, position, intr, zero_is_free):
 @functools.partial(jax.jit, static_argnames=("intr", "voxel"))
 def _points(depth, labels, rotation, position, origin, intr, voxel):
     return object_points_rt(depth, labels, rotation, position, intr, jnp.float32(voxel), origin)
-
-
-@functools.partial(jax.jit, static_argnames=("grid",))
-def _roi(shelf, direction_index, grid):
-    box = roi_box(shelf, 0, direction_index, 0.0)
-    return box, roi_mask(shelf, box, grid)
 
 
 _init_grid = jax.jit(init_grid, static_argnums=1)
@@ -243,28 +239,36 @@ class SensingSession:
         return _points(jnp.asarray(f.depth), jnp.asarray(f.labels), rot, pos,
                        self._state.origin, self._intr, self._cfg.grid.voxel)
 
-    def set_prompt(self, text, objects, *, backend: str = "auto") -> Roi:
+    def set_prompt(self, text, objects, *, backend: str = "auto", follow_up: bool = True) -> Roi:
         """Paper §III-B against the user's detections: parse ``text``, ground its anchor among
         ``objects`` (Detection / dicts with id, label, optional color and centre, or {id:
         label}), build the ROI from the anchor's centre (given, else estimated from its points
         so far) to the interior wall. Returns the Roi (anchor = detection id). PromptError for
         a prompt that names no / several / an unknown detection or gives an empty ROI;
         SessionError for bad detections. A new prompt replaces the old ROI; the belief stays.
+
+        Every form of ``roi_from_prompt`` works ("the left blue bottle", "between A and B",
+        "the back of the shelf"), and with follow_up (the default) a second prompt may refer
+        to the last one: "now to its left" (the last anchor), "the other one" (its
+        look-alike, same direction), "and behind the mug too" (the union of both ROIs).
         """
         dets = det_lib.check_detections(objects, *self.shelf_box)
         objs = det_lib.grounding_objects(dets, self._extents, self._cfg.grid.voxel)
-        cmd = parse_prompt(text, backend=backend, vocabulary=labels_vocabulary(objs))
-        anchor = ground_labels(cmd, objs)
-        det = next(d for d in dets if d.id == anchor)
-        centre = det_lib.anchor_centre(det, self._extents)
-        shelf = self._shelf.replace(obj_pos=jnp.asarray(centre)[None])
-        box, mask = _roi(shelf, jnp.int32(cmd.direction_index), self._cfg.grid)
-        if not bool(mask.any()):
-            raise PromptError(f"The ROI {cmd.direction} of detection {anchor} ({det.label!r}, "
-                              f"centre {np.round(centre, 3).tolist()}) holds no voxel of the "
-                              "shelf interior. Choose another direction or object.",
-                              "empty_roi", candidates=[anchor])
-        self._roi = Roi(box=box, mask=mask, anchor=int(anchor), direction=cmd.direction)
+        lo, hi = self.shelf_box
+        example = example_prompt(objs, lo, hi)
+        after = self._roi if follow_up else None
+        if after is not None and after.anchor >= 0 and not any(o.slot == after.anchor
+                                                               for o in objs):
+            after = None  # the last anchor is not among these detections: nothing to refer to
+        cmd = parse_prompt(text, backend=backend, vocabulary=labels_vocabulary(objs),
+                           example=example, follow_up=after is not None)
+        kind, anchors, directions = ground_request(objs, cmd, after, example)
+        centres = np.stack([det_lib.anchor_centre(next(d for d in dets if d.id == a),
+                                                  self._extents) for a in anchors]) \
+            if anchors else np.zeros((0, 3), np.float32)
+        roi = roi_region(self._shelf, kind, anchors, directions, self._cfg.grid,
+                         centres=centres)
+        self._roi = combine(after, roi) if cmd.additive and after is not None else roi
         self._command, self._detections = cmd, dets
         return self._roi
 

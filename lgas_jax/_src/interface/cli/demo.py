@@ -145,7 +145,9 @@ def run(args) -> int:
     box = np.asarray(roi.box)
     interior = int(np.asarray(interior_mask(scene, cfg.grid)).sum())
     _say(f'prompt ({origin}): "{prompt}"')
-    _say(f'  anchor: "{cmd.anchor_text}" -> obj_{roi.anchor}, the {labels[roi.anchor]}  |  '
+    anchors = " and ".join(f"obj_{a}, the {labels[a]}" for a in roi.anchors) or \
+        "none (a part of the shelf)"
+    _say(f'  anchor: "{cmd.anchor_text}" -> {anchors}  |  '
          f"direction: {roi.direction}  (parser: {cmd.backend}, {parse_s:.2f} s)")
     _say(f"  ROI box x {box[0, 0]:.2f}..{box[1, 0]:.2f}, y {box[0, 1]:.2f}..{box[1, 1]:.2f}, "
          f"z {box[0, 2]:.2f}..{box[1, 2]:.2f} m: {roi.num_voxels} voxels "
@@ -200,7 +202,8 @@ def run(args) -> int:
         method=method.name, seed=args.seed,
         parsed=dict(anchor_text=cmd.anchor_text, anchor_words=list(cmd.anchor_words),
                     direction=cmd.direction, backend=cmd.backend),
-        anchor=dict(slot=int(roi.anchor), label=labels[roi.anchor]),
+        anchor=dict(slot=int(roi.anchor), label=labels[roi.anchor] if roi.anchor >= 0 else None),
+        anchors=[dict(slot=int(a), label=labels[a]) for a in roi.anchors], region=roi.kind,
         roi=dict(box=box.tolist(), voxels=roi.num_voxels, interior_voxels=interior),
         success=bool(res.success), coverage0=float(res.coverage0),
         final_coverage=float(res.final_coverage), c_max=cfg.c_max,

@@ -156,6 +156,7 @@ def episode_figures(scene, result, cam=None, images=None, c_max: float = 0.8) ->
     labels = object_labels(scene)
     box = np.asarray(result.roi.box) if result.roi is not None else None
     anchor = int(result.roi.anchor) if result.roi is not None else None
+    anchor = None if anchor is not None and anchor < 0 else anchor  # a part of the shelf
     verdict = "success" if result.success else "failed"
     title = (f'"{result.prompt}" ' if result.prompt else "") + (
         f"({result.method}): {verdict}, {100 * result.final_coverage:.0f}% ROI coverage, "

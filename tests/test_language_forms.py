@@ -329,7 +329,7 @@ def test_ambiguous_look_alikes_are_listed_by_position(twins, backend):
     assert "between two objects" in str(err.value) and "behind" in str(err.value)
 
 
-_EXAMPLE = re.compile(r'"((?:show me) [^"]+)"')
+_EXAMPLE = re.compile(r'e\.g\. "([^"]+)"')
 BAD = ["", "show me the moon", "above the ball", "show me beside the mug", "behind it",
        "look to the side of the box", "behind the toaster", "behind the ball and left of the mug",
        "left and right of the ball", "🙂🤖", "Zeig mir, was hinter der Dose ist", "the other one",

@@ -187,6 +187,17 @@ def test_make_prompt_learns_the_forms(twins):
     ("Do you see the red can at the back? Show me to the left of it.", 7),
     ("what sits ahead of the leftmost bottle?", 0),
     ("show me the area before the rightmost blue bottle", 2),
+    ("show me behind the middle blue bottle", 1),
+    ("show me behind the blue bottle in the middle", 1),
+    ("left of the last blue bottle on the right", 2),
+    ("show me behind the nearer red can", 6),
+    ("show me behind the farther red can", 7),
+    ("behind the red can closer to me", 6),
+    ("what's behind the left-most blue bottle", 0),
+    ("show me behind the blue bottle second from the left", 1),
+    ("show me behind the blue bottle on the far left", 0),
+    ("in front of the rightmost can", 7),
+    ("what is to the left of the blue bottle which is in front of the cereal box", 0),
 ])
 def test_referring_expressions_single_out_look_alikes(twins, backend, text, slot):
     roi = roi_from_prompt(text, twins, GRID, backend=backend)
@@ -240,6 +251,7 @@ def _expected_box(twins, kind, anchors, directions):
     ("show me to the right of and in front of the ball", "object", (5,), ("right", "front")),
     ("what is between the mug and the cereal box?", "between", (3, 4), ()),
     ("show me the gap in between the ball and the mug", "between", (5, 3), ()),
+    ("show me the area between the two red cans", "between", (6, 7), ()),
     ("show me the back of the shelf", "shelf", (), ("behind",)),
     ("scan the left end of the shelf", "shelf", (), ("left",)),
     ("show me the back left corner of the shelf", "shelf", (), ("behind", "left")),

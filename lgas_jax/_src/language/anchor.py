@@ -24,7 +24,8 @@ def classes(toks, claimed, vocab) -> list[str]:
         elif w == "can":
             # "the can", "red can", "Pringles can" are the noun; "I can see", "Can you" the verb
             prev = toks[j - 1].norm if j else ""
-            c = "vocab" if prev in lx.DETERMINERS or lx.singular(prev, vocab) in vocab else "stop"
+            c = "vocab" if (prev in lx.DETERMINERS or lx.singular(prev, vocab) in vocab
+                            or prev in lx.BEFORE_NOUN) else "stop"
         elif w in lx.DETERMINERS:
             c = "det"
         elif w in vocab:

@@ -308,6 +308,12 @@ def _select(cands, select, phrase) -> list[Obj]:
     """"the leftmost", "the second from the right": rank along a direction (ties: all)."""
     direction, rank = select
     _need_positions(cands, phrase)
+    if direction == "middle":  # the median along left-right; an even count has two
+        order = sorted(cands, key=lambda o: -_key(o, "left"))
+        n = len(order)
+        if n % 2 == 0:
+            return order[n // 2 - 1: n // 2 + 1]
+        direction, rank = "left", n // 2
     order = sorted(cands, key=lambda o: -_key(o, direction))
     if rank >= len(order):
         raise PromptError(
@@ -438,6 +444,14 @@ def ground_request(objs, cmd, after=None, example: str | None = None):
     frame = direction_frame(dirs if kind == "object" else ())
     if kind == "shelf":
         return kind, (), dirs
+    if kind == "between" and len(cmd.refs) == 1:  # "between the two red cans"
+        pair = _fitting(objs, cmd.refs[0].words, False, example)
+        if len(pair) != 2:
+            raise PromptError(
+                f"\"between the {cmd.refs[0].text}\" needs exactly two objects that fit, found "
+                f"{len(pair)}; name both, e.g. \"{example_between(objs) or example}\".",
+                "no_match", candidates=[o.slot for o in pair])
+        return kind, (pair[0].slot, pair[1].slot), ()
     slots = tuple(_resolve(objs, r, False, last, frame, example) for r in cmd.refs)
     if kind == "between":
         if slots[0] == slots[1]:

@@ -55,7 +55,9 @@ DIRECTION_PHRASE = {"left": "to the left of", "right": "to the right of", "behin
 # Words claimed with a direction keyword: before it ("to the", "on the", "at the", "in") and
 # after it ("-hand side of", "of", "from").
 DIRECTION_PREFIX = frozenset({"to", "on", "at", "in", "towards", "toward", "from"})
-DIRECTION_SUFFIX_1 = frozenset({"hand"})
+DIRECTION_SUFFIX_1 = frozenset({"hand", "most"})  # "right-hand", "left-most"
+# Words that only stress a direction ("the far left", "at the very back").
+DIRECTION_STRESS = frozenset({"far", "very", "extreme", "outer"})
 DIRECTION_SUFFIX_2 = frozenset({"side", "sides", "part", "end", "corner", "half", "edge",
                                 "section", "wall"})
 DIRECTION_SUFFIX_3 = frozenset({"of", "from"})
@@ -69,9 +71,9 @@ SUPERLATIVE_DIRECTIONS = {"leftmost": "left", "rightmost": "right", "frontmost":
                           "foremost": "front", "backmost": "behind", "rearmost": "behind",
                           "hindmost": "behind", "furthermost": "behind"}
 # "furthest/farthest" + a direction ("the can furthest to the left") selects along it.
-FARTHEST = frozenset({"furthest", "farthest"})
+FARTHEST = frozenset({"furthest", "farthest", "farther", "further"})
 ORDINALS = {"first": 0, "1st": 0, "second": 1, "2nd": 1, "third": 2, "3rd": 2, "fourth": 3,
-            "4th": 3, "fifth": 4, "5th": 4}
+            "4th": 3, "fifth": 4, "5th": 4, "last": 0}
 # What "closest to ..." / "farthest from ..." measure from when it is not an object: the
 # viewer, who looks into the shelf from its front (-x).
 VIEWER_WORDS = frozenset({"me", "us", "you", "camera", "robot", "viewer", "front", "here",
@@ -81,7 +83,9 @@ NEAR_WORDS = {("next", "to"): 2, ("close", "to"): 2, ("closest", "to"): 2, ("nea
               ("adjacent", "to"): 2, ("alongside", "of"): 2, ("beside",): 1, ("besides",): 1,
               ("near",): 1, ("nearby",): 1, ("alongside",): 1, ("closest",): 1,
               ("nearest",): 1, ("by",): 1}
-NEAREST = frozenset({"closest", "nearest"})
+NEAREST = frozenset({"closest", "nearest", "closer", "nearer"})
+# "the middle one", "the can in the centre": the median of an odd number along left-right.
+MIDDLE_WORDS = frozenset({"middle", "center", "centre", "central", "midmost"})
 BETWEEN_WORDS = frozenset({"between", "betwixt"})
 SHELF_NOUNS = frozenset({"shelf", "shelves", "cabinet", "rack", "cupboard", "shelving",
                          "compartment"})
@@ -151,7 +155,7 @@ MODIFIERS = frozenset({
     "sort", "colored", "coloured", "upright", "fallen"})
 DETERMINERS = frozenset({
     "the", "a", "an", "this", "that", "these", "those", "my", "your", "our", "its", "his", "her",
-    "their", "some", "any", "each", "every", "another", "other", "same"})
+    "their", "some", "any", "each", "every", "another", "other", "same", "two", "both"})
 PRONOUNS = frozenset({
     "i", "me", "you", "he", "she", "it", "we", "they", "them", "us", "him", "myself", "yourself",
     "itself", "what", "which", "who", "whatever", "something", "anything", "everything",
@@ -212,3 +216,8 @@ def object_vocabulary(extra=()) -> frozenset:
 OBJECT_VOCABULARY = object_vocabulary()
 # Nouns that can head an object phrase (a fallback noun phrase ends at the last of these).
 NOUN_VOCABULARY = frozenset(SHAPES) | frozenset(NAME_SYNONYMS) | GENERIC_HEADS
+
+# Words after which "can" is the noun ("the leftmost can", "the other can"), not the verb.
+BEFORE_NOUN = (frozenset(SUPERLATIVE_DIRECTIONS) | frozenset(ORDINALS) | NEAREST | FARTHEST
+               | MIDDLE_WORDS | {"left", "right", "front", "back", "rear", "lefthand",
+                                 "righthand", "most"})

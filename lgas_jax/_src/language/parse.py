@@ -128,6 +128,8 @@ def find_directions(toks) -> list[tuple[int, int, str, int, int]]:
         for words in (lx.DIRECTION_SUFFIX_1, lx.DIRECTION_SUFFIX_2, lx.DIRECTION_SUFFIX_3):
             if b < n and norms[b] in words:
                 b += 1
+        while a > 0 and norms[a - 1] in lx.DIRECTION_STRESS:
+            a -= 1
         if a > 0 and norms[a - 1] in ("the", "its", "their"):
             a -= 1
         if a > 0 and norms[a - 1] in lx.DIRECTION_PREFIX:

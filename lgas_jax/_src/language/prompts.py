@@ -142,13 +142,14 @@ COMPOUND_FORMS: tuple[str, ...] = (
 # Singling out one of several look-alikes ({p}: what they all are, "blue bottle").
 REFER_FORMS: dict[str, tuple[str, ...]] = {
     "left": ("the left {p}", "the {p} on the left", "the leftmost {p}",
-             "the {p} furthest to the left"),
+             "the {p} furthest to the left", "the {p} on the far left", "the left-most {p}"),
     "right": ("the right {p}", "the {p} on the right", "the rightmost {p}",
-              "the {p} farthest to the right"),
+              "the {p} farthest to the right", "the {p} on the far right"),
     "front": ("the {p} closest to me", "the {p} nearest the camera", "the {p} at the front",
-              "the frontmost {p}"),
+              "the frontmost {p}", "the nearest {p}", "the {p} near me"),
     "behind": ("the {p} at the back", "the {p} farthest from me", "the rearmost {p}",
-               "the {p} furthest back"),
+               "the {p} furthest back", "the farthest {p}", "the {p} at the very back"),
+    "middle": ("the middle {p}", "the {p} in the middle"),
 }
 ORDINAL_FORMS: tuple[str, ...] = ("the {n} {p} from the {d}", "the {n} {p} counting from the {d}")
 _NTH = ("first", "second", "third", "fourth")
@@ -264,6 +265,11 @@ def _gen_compound(rng, scene, objs, named, template):
 def _twin_options(pos, slots):
     """(target, direction, rank) that single one slot out clearly, from positions alone."""
     opts = []
+    if len(slots) % 2:  # the middle one of an odd number, along left-right
+        v = np.sort(_key(pos[slots], "left"))
+        m = len(slots) // 2
+        if min(v[m] - v[m - 1], v[m + 1] - v[m]) >= GEN_MARGIN:
+            opts.append((slots[int(np.argsort(_key(pos[slots], "left"))[m])], "middle", 0))
     for d in lx.DIRECTIONS:
         v = _key(pos[slots], d)
         order = np.argsort(-v)

@@ -70,8 +70,15 @@ def find_markers(norms, taken: set, dir_starts: dict) -> list[Item]:
             i += 1
             continue
         w, nxt = norms[i], norms[i + 1] if i + 1 < n else ""
+        prev = norms[i - 1] if i else ""
         if w in lx.SUPERLATIVE_DIRECTIONS:
             out.append(Item("sel", i, i + 1, (lx.SUPERLATIVE_DIRECTIONS[w],)))
+        elif w in lx.MIDDLE_WORDS:
+            a = i - 2 if i > 1 and norms[i - 2] in ("in", "at") and prev == "the" else i
+            out.append(Item("sel", a, i + 1, ("middle",)))  # "the middle can", "in the middle"
+        elif (w in lx.NEAREST or w in lx.FARTHEST) and prev == "the" and i + 1 not in dir_starts \
+                and nxt not in ("to", "from", "away") and nxt not in lx.VIEWER_WORDS:
+            out.append(Item("sel", i, i + 1, ("behind" if w in lx.FARTHEST else "front",)))
         elif w in lx.NEAREST or w in lx.FARTHEST:
             j = i + 1
             if j in dir_starts:  # "closest to the front", "furthest to the left"
@@ -90,12 +97,16 @@ def find_markers(norms, taken: set, dir_starts: dict) -> list[Item]:
             out.append(Item("near" if w in lx.NEAREST else "far", i, k))
             i = k
             continue
-        elif (w, nxt) in lx.NEAR_WORDS:
-            out.append(Item("near", i, i + 2))
-            i += 2
+        elif (w, nxt) in lx.NEAR_WORDS or (w,) in lx.NEAR_WORDS:
+            k = i + 1 + ((w, nxt) in lx.NEAR_WORDS)
+            j = k + (k < n and norms[k] == "the")
+            if j < n and j not in taken and norms[j] in lx.VIEWER_WORDS:  # "near me"
+                out.append(Item("sel", i, j + 1, ("front",)))
+                i = j + 1
+            else:
+                out.append(Item("near", i, k))
+                i = k
             continue
-        elif (w,) in lx.NEAR_WORDS:
-            out.append(Item("near", i, i + 1))
         elif w in lx.ORDINALS:
             out.append(Item("ord", i, i + 1, (lx.ORDINALS[w],)))
         elif w in lx.BETWEEN_WORDS:
@@ -206,6 +217,9 @@ class Grammar:
                 select = it.data[0][0]  # "on the left", "at the back"
             elif it.kind == "sel":
                 select = it.data[0]  # "closest to me"
+            elif it.kind == "ord" and q + 1 < len(items) and items[q + 1].kind == "dir" \
+                    and items[q + 1].data[3]:
+                rank = it.data[0]  # "the can second from the left"
             elif it.kind == "sup" and q + 1 < len(items) and items[q + 1].kind == "dir":
                 select = items[q + 1].data[0][0]
                 q += 1
@@ -268,6 +282,8 @@ class Grammar:
                 b, _ = self.ref_at(q + 1)
                 if isinstance(b, Ref):
                     return Reading("between", (), (a, b), additive, "")
+            if isinstance(a, Ref):  # "between the two red cans": the pair the words fit
+                return Reading("between", (), (a,), additive, "")
         regions = []  # (directions, ref) of each direction group that takes an object
         takers = [p for p, it in enumerate(items) if it.kind == "dir" and (it.data[1]
                                                                           or it.data[2])]

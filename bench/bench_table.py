@@ -163,13 +163,14 @@ def _rows_blocking(d):
 
 
 def _rows_parse(d):
-    for backend in ("spacy", "rules"):
-        r = _g(d, "results", backend)
-        if r:
-            yield _row(f"parse prompts, {backend}, one per call", r.get("single_per_s"),
-                       unit="prompts/s")
-            yield _row(f"parse prompts, {backend}, batched", r.get("batch_per_s"),
-                       unit="prompts/s")
+    for key, what in (("results", ""), ("results_forms", ", every form")):
+        for backend in ("spacy", "rules"):
+            r = _g(d, key, backend)
+            if r:
+                yield _row(f"parse prompts{what}, {backend}, one per call",
+                           r.get("single_per_s"), unit="prompts/s")
+                yield _row(f"parse prompts{what}, {backend}, batched", r.get("batch_per_s"),
+                           unit="prompts/s")
 
 
 def _rows_plan(d):

@@ -50,7 +50,7 @@ def hand_scene():
 @pytest.fixture(scope="module")
 def corpus():
     """>= 300 prompts from all 20 templates over 32 random scenes (sample_scenes)."""
-    scenes = sample_scenes(jax.random.key(7), n=32)
+    scenes = sample_scenes(jax.random.key(7), n=48)  # n as test_language_forms: one compile
     scenes = jax.tree_util.tree_map(np.asarray, scenes)  # cheap host-side indexing
     items, key = [], jax.random.key(11)
     for i in range(32):

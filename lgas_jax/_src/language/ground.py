@@ -185,7 +185,7 @@ def ground(scene, anchor, *, strict: bool = False, after=None) -> int:
     """
     objs = scene_objects(scene)
     return ground_objects(objs, anchor, strict=strict, last=_last_anchor(after),
-                          example=example_prompt(objs, scene.shelf_lo, scene.shelf_hi))
+                          example=lazy_example(objs, scene.shelf_lo, scene.shelf_hi))
 
 
 def _last_anchor(after):
@@ -202,7 +202,7 @@ def ground_objects(objs, anchor, *, strict: bool = False, last: int | None = Non
     worded ("show me behind {}"); example: the prompt other messages suggest."""
     if not objs:
         raise PromptError("The scene has no objects to look from.", "empty_scene")
-    example = example or example_prompt(objs)
+    example = example or lazy_example(objs)
     return _resolve(objs, _ref_of(anchor), strict, last, frame, example)
 
 
@@ -430,7 +430,7 @@ def ground_request(objs, cmd, after=None, example: str | None = None):
     """
     if not objs and cmd.kind != "shelf":
         raise PromptError("The scene has no objects to look from.", "empty_scene")
-    example = example or example_prompt(objs)
+    example = example or lazy_example(objs)
     last = _last_anchor(after)
     kind, dirs = cmd.kind, tuple(cmd.directions)
     if kind == "same":
@@ -480,6 +480,26 @@ def example_prompt(objs, shelf_lo=None, shelf_hi=None) -> str:
             direction = max(lx.DIRECTIONS, key=lambda n: room[n])
         return direction_frame((direction,)).format(d)
     return "show me the whole shelf"
+
+
+class _Lazy:
+    """Text made only when a message is written: errors are rare, prompts are many."""
+
+    def __init__(self, fn):
+        self._fn, self._text = fn, None
+
+    def __str__(self) -> str:
+        if self._text is None:
+            self._text = self._fn()
+        return self._text
+
+    def __format__(self, spec) -> str:
+        return format(str(self), spec)
+
+
+def lazy_example(objs, shelf_lo=None, shelf_hi=None):
+    """``example_prompt``, computed on first use (in an f-string of a message)."""
+    return _Lazy(lambda: example_prompt(objs, shelf_lo, shelf_hi))
 
 
 def example_between(objs) -> str | None:

@@ -101,7 +101,10 @@ def _quote(text: str, n: int = 80) -> str:
 
 
 # ---- directions ------------------------------------------------------------------------------
-_KEYWORDS = sorted(lx.DIRECTION_KEYWORDS, key=len, reverse=True)  # longest match first
+# keywords by their first word, longest first ("far side" before "far")
+_KEYWORDS: dict[str, list[tuple[str, ...]]] = {}
+for _kw in sorted(lx.DIRECTION_KEYWORDS, key=len, reverse=True):
+    _KEYWORDS.setdefault(_kw[0], []).append(_kw)
 
 
 def find_directions(toks) -> list[tuple[int, int, str, int, int]]:
@@ -116,7 +119,7 @@ def find_directions(toks) -> list[tuple[int, int, str, int, int]]:
     norms = [t.norm for t in toks]
     n, found, i = len(norms), [], 0
     while i < n:
-        for kw in _KEYWORDS:
+        for kw in _KEYWORDS.get(norms[i], ()):
             if tuple(norms[i: i + len(kw)]) == kw:
                 found.append([i, i + len(kw), i, i + len(kw), lx.DIRECTION_KEYWORDS[kw]])
                 i += len(kw)

@@ -26,7 +26,7 @@ from flax import struct
 from lgas_jax._src.language import lexicon as lx
 from lgas_jax._src.language.errors import PromptError
 from lgas_jax._src.language.ground import (
-    describe, example_prompt, ground_request, scene_objects, scene_vocabulary)
+    describe, ground_request, lazy_example, scene_objects, scene_vocabulary)
 from lgas_jax._src.language.parse import parse_prompt, region_name
 from lgas_jax._src.sensing.voxels import GridConfig, interior_mask, voxel_centers
 
@@ -281,7 +281,7 @@ def prompt_roi(text, scene, grid: GridConfig | None = None, *, backend: str = "a
         raise TypeError(f"after must be the Roi of the previous prompt, got "
                         f"{type(after).__name__}")
     objs = scene_objects(scene)
-    example = example_prompt(objs, scene.shelf_lo, scene.shelf_hi)
+    example = lazy_example(objs, scene.shelf_lo, scene.shelf_hi)
     cmd = parse_prompt(text, backend=backend, vocabulary=scene_vocabulary(scene),
                        example=example, follow_up=after is not None)
     kind, anchors, directions = ground_request(objs, cmd, after, example)

@@ -34,7 +34,8 @@ from flax import struct
 from lgas_jax._src.planning.blocking import blocking_order, blocking_scores, object_points_rt
 from lgas_jax._src.geometry.camera import camera_pose
 from lgas_jax._src.language import (
-    Roi, combine, example_prompt, ground_request, parse_prompt, roi_region)
+    Roi, combine, ground_request, parse_prompt, roi_region)
+from lgas_jax._src.language.ground import lazy_example
 from lgas_jax._src.language.labels import labels_vocabulary
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.planning.episode import plan_viewpoint
@@ -255,7 +256,7 @@ class SensingSession:
         dets = det_lib.check_detections(objects, *self.shelf_box)
         objs = det_lib.grounding_objects(dets, self._extents, self._cfg.grid.voxel)
         lo, hi = self.shelf_box
-        example = example_prompt(objs, lo, hi)
+        example = lazy_example(objs, lo, hi)
         after = self._roi if follow_up else None
         if after is not None and after.anchor >= 0 and not any(o.slot == after.anchor
                                                                for o in objs):

@@ -2,7 +2,8 @@
 
 Trained pipeline: the phrase of each ``pobj``/``dobj`` token (the paper's rule), then of other
 nouns, grown over adjacent object words the parser cut off. Fallback: runs of object words,
-closed by function words, pronouns and punctuation. Both choose with the same preferences.
+closed by function words, pronouns and punctuation. Both then go through the same grammar
+(``structure.Grammar``), which picks the anchors among them.
 """
 
 from __future__ import annotations
@@ -85,27 +86,3 @@ def parsed_phrases(toks, cls, vocab) -> list[list[int]]:
         if phrase not in phrases:
             phrases.append(phrase)
     return phrases
-
-
-def choose(phrases, spans, cls):
-    """The anchor among candidate phrases. Preference: the phrase right after a direction
-    phrase ("behind [the] X"), then the first object phrase after it, then the nearest object
-    phrase before it ("the red can; what is behind it?"), then any phrase after, then before."""
-    if not phrases:
-        return None
-    has_vocab = lambda p: any(cls[j] == "vocab" for j in p)
-    for a, b, _ in spans:
-        j = b
-        while j < len(cls) and cls[j] in ("det", "mod"):
-            j += 1
-        for p in phrases:
-            if p[0] <= j <= p[-1] and p[-1] >= b:
-                return p
-    first, last = min(s[0] for s in spans), max(s[1] for s in spans)
-    after = sorted((p for p in phrases if p[0] >= last), key=lambda p: p[0])
-    before = sorted((p for p in phrases if p[-1] < first), key=lambda p: -p[-1])
-    for group in ([p for p in after if has_vocab(p)], [p for p in before if has_vocab(p)],
-                  after, before, phrases):
-        if group:
-            return group[0]
-    return None

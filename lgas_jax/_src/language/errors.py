@@ -13,6 +13,7 @@ KINDS = (
     "unsupported_direction",  # "above", "next to", ... (not one of DIRECTIONS)
     "multiple_directions",    # two different directions
     "no_anchor",              # no object named
+    "multiple_anchors",       # two objects for one direction ("left of the mug and the ball")
     "unknown_object",         # words that match no object of the scene
     "no_match",               # each word fits something, the combination fits nothing
     "ambiguous",              # several objects fit equally well

@@ -5,7 +5,9 @@ the direction is the token whose synonyms include a directional word. We keep th
 trained pipeline and repair its known slips with the lexicon (the small English model tags
 "can" in "the Pringles can" as a modal verb, and may cut a noun phrase short). The rule-based
 fallback finds the same noun phrases lexically: runs of object words, closed by function words.
-Both then pick the phrase with the same preferences (``anchor.choose``): they read prompts alike.
+Both then read the phrases, direction groups and markers with one grammar
+(``structure.Grammar``): they read prompts alike, including the forms beyond the paper
+(look-alikes, relations, compound directions, "between", shelf parts, follow-ups).
 """
 
 from __future__ import annotations
@@ -177,6 +179,11 @@ def _direction_items(toks) -> list[Item]:
 def _error_unreadable(toks, text, reading, example):
     """The PromptError of a prompt without a usable region."""
     norms = [t.norm for t in toks]
+    if reading.kind == "two_anchors":
+        return PromptError(
+            f"The prompt {_quote(text)} names two objects for one direction. Ask about one "
+            f'object at a time (or the region between two: "between A and B"), e.g. '
+            f'"{example}".', "multiple_anchors")
     if reading.kind == "multiple":
         names = sorted(set(reading.directions), key=lx.DIRECTIONS.index)
         return PromptError(
@@ -241,7 +248,7 @@ def _command(toks, text, backend, vocab, example=EXAMPLE, follow_up=False) -> Co
     nps = [Item("np", p[0], p[-1] + 1, (tuple(p),)) for p in _phrases(toks, cls, vocab, backend)]
     items = sorted(dirs + markers + nps, key=lambda it: (it.a, it.b))
     reading = Grammar(toks, cls, items, vocab).read()
-    if reading.kind == "multiple" or (reading.kind == "same" and not (
+    if reading.kind in ("multiple", "two_anchors") or (reading.kind == "same" and not (
             follow_up and reading.refs and not reading.side_word
             and not any(t.norm in lx.UNSUPPORTED_DIRECTIONS for t in toks))):
         raise _error_unreadable(toks, text, reading, example)
@@ -255,6 +262,15 @@ def _command(toks, text, backend, vocab, example=EXAMPLE, follow_up=False) -> Co
                 f"No object named in {_quote(text)}. Say which object to look {phrase}, e.g. "
                 f"\"{example}\".", "no_anchor")
     if reading.kind == "shelf":
+        if any(it.kind == "sel" for it in items):  # "the middle of the shelf"
+            word = next(t.text for t in toks if t.norm in lx.MIDDLE_WORDS or t.norm in
+                        lx.SUPERLATIVE_DIRECTIONS) if any(
+                t.norm in lx.MIDDLE_WORDS | set(lx.SUPERLATIVE_DIRECTIONS) for t in toks) \
+                else "that part"
+            raise PromptError(
+                f"{_quote(word)} of the shelf in {_quote(text)} is not a part we support. "
+                f"Supported: {lx.REGION_HINT}, e.g. \"{example}\".", "unsupported_direction",
+                words=(word,))
         axes = [lx.DIRECTION_AXIS[lx.DIRECTIONS.index(d)] for d in reading.directions]
         if len(set(axes)) < len(axes):
             raise _error_unreadable(toks, text, reading._replace(kind="multiple"), example)

@@ -230,7 +230,7 @@ def _groups(scene, objs):
         phrase = name if color in name.split() else f"{color} {name}"
         try:
             fit = {o.slot for o in _fitting(objs, tuple(phrase.split()), False, "")}
-        except Exception:
+        except PromptError:
             continue
         if fit == set(slots):
             groups.append((phrase, slots))

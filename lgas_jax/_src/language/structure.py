@@ -148,14 +148,22 @@ class Grammar:
         self.norms = [t.norm for t in toks]
         self.used: set[int] = set()  # items consumed by a referring expression
 
-    # adjacency: only determiners, ignorable adjectives and fillers between two items
+    # adjacency: only determiners, ignorable adjectives and fillers between two items, and
+    # "of" after a selector or size word ("the leftmost of the cans", "the bigger of the two")
     def adjacent(self, p: int, q: int) -> bool:
         if q >= len(self.items) or p < 0:
             return False
+        of_ok = self.items[p].kind in ("sel", "ord") or self.size_only(self.items[p])
         for j in range(self.items[p].b, self.items[q].a):
-            if not (self.cls[j] in _SKIP_CLASSES or self.norms[j] in lx.FILLERS):
+            if not (self.cls[j] in _SKIP_CLASSES or self.norms[j] in lx.FILLERS
+                    or (of_ok and self.norms[j] == "of")):
                 return False
         return True
+
+    def size_only(self, it: Item) -> bool:
+        """An object phrase of size words or "one" only ("the bigger", "the small one")."""
+        return it.kind == "np" and all(w in lx.SIZE_WORDS or w in lx.GENERIC_HEADS
+                                       for w in self.words(it))
 
     def words(self, it: Item) -> tuple[str, ...]:
         return tuple(lx.singular(self.toks[j].norm, self.vocab) for j in it.data[0]
@@ -195,8 +203,13 @@ class Grammar:
         if it.kind in ("shelf", "whole"):
             return ("whole" if it.kind == "whole" else "shelf"), q + 1
         if it.kind == "np":
-            ref = Ref(words=self.words(it), text=self.text(it.a if start is None else start,
-                                                            it.b),
+            words, end = self.words(it), it.b
+            if self.size_only(it) and q + 1 < len(items) and items[q + 1].kind == "np" \
+                    and self.adjacent(q, q + 1):  # "the bigger of the two red cans"
+                q += 1
+                words, end = tuple(w for w in words if w not in lx.GENERIC_HEADS) + \
+                    self.words(items[q]), items[q].b
+            ref = Ref(words=words, text=self.text(it.a if start is None else start, end),
                       pronoun="other" if other else "")
             q += 1
         elif it.kind == "it":
@@ -306,6 +319,9 @@ class Grammar:
                         ref, q = self.ref_before(p), p + 1
                 if isinstance(ref, Ref) and ref.pronoun == "it":
                     ref = self.ref_before(p) or ref  # "the mug; what is behind it?"
+                if isinstance(ref, Ref) and q + 1 < len(items) and items[q].kind == "and" \
+                        and isinstance(self.ref_at(q + 1)[0], Ref):
+                    return Reading("two_anchors", tuple(it.data[0]), (ref,), additive, "")
                 regions.append((it.data[0], ref))
                 p = max(q, p + 1)
                 continue

@@ -341,12 +341,28 @@ def test_ambiguous_look_alikes_are_listed_by_position(twins, backend):
     assert "between two objects" in str(err.value) and "behind" in str(err.value)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("text, kind", [
+    ("to the left of the mug and the ball", "multiple_anchors"),
+    ("show me the middle of the shelf", "unsupported_direction"),
+    ("show me what is behind the mug and to its left", "multiple_directions"),
+    ("show me left and right of the ball", "multiple_directions"),
+    ("show me behind the bigger red can", "ambiguous"),  # the two cans are the same size
+])
+def test_refused_rather_than_misread(twins, backend, text, kind):
+    with pytest.raises(PromptError) as err:
+        roi_from_prompt(text, twins, GRID, backend=backend)
+    assert err.value.kind == kind, str(err.value)
+
+
 _EXAMPLE = re.compile(r'e\.g\. "([^"]+)"')
 BAD = ["", "show me the moon", "above the ball", "show me beside the mug", "behind it",
        "look to the side of the box", "behind the toaster", "behind the ball and left of the mug",
        "left and right of the ball", "🙂🤖", "Zeig mir, was hinter der Dose ist", "the other one",
        "x" * 2000, "show me behind the cylinder", "show me behind the box",
-       "show me behind the second ball from the left", "the leftmost toaster"]
+       "show me behind the second ball from the left", "the leftmost toaster",
+       "to the left of the mug and the ball", "show me the middle of the shelf",
+       "between the two mugs"]
 
 
 def test_every_suggested_example_works_on_its_scene(scenes, twins):

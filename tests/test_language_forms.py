@@ -357,7 +357,8 @@ def test_refused_rather_than_misread(twins, backend, text, kind):
 
 _EXAMPLE = re.compile(r'e\.g\. "([^"]+)"')
 BAD = ["", "show me the moon", "above the ball", "show me beside the mug", "behind it",
-       "look to the side of the box", "behind the toaster", "behind the ball and left of the mug",
+       "look to the side of the box", "behind the toaster",
+       "behind the ball and left of the mug",
        "left and right of the ball", "🙂🤖", "Zeig mir, was hinter der Dose ist", "the other one",
        "x" * 2000, "show me behind the cylinder", "show me behind the box",
        "show me behind the second ball from the left", "the leftmost toaster",

@@ -5,7 +5,8 @@ prompts/s with the trained pipeline, one prompt per call.
 Side by side in one run (docs/DESIGN.md, "Benchmarks"): the reference is another commit of
 this repository (``--before``, default: where this branch left main), checked out into a
 temporary folder. Each tree runs the same worker in its own process, the two alternating
-``--rounds`` times (a shared CPU's load drifts), on the same corpus of the paper's prompts
+``--rounds`` times in turned order (before-after, after-before: a shared CPU's load drifts),
+on the same corpus of the paper's prompts
 (``make_prompt`` without forms, which both trees understand) over the same random scenes.
 This tree also runs the corpus of every form (``make_request``: look-alikes, relations,
 compounds, between, shelf parts). Per backend, pipeline load and a warm-up apart, the median
@@ -187,12 +188,13 @@ def main(argv=None) -> dict:
             before_tree = os.path.join(tmp, "before")
             os.makedirs(before_tree)
             before_commit = _checkout(ref, before_tree)
-        for _ in range(args.rounds):  # before, after, before, after, ...
+        for r in range(args.rounds):  # before-after, after-before, ...: drift hits both
+            runs = [("after", ROOT, "both.json", afters)]
             if ref is not None:
-                befores.append(_run_tree(before_tree, os.path.join(tmp, "paper.json"),
-                                         os.path.join(tmp, "before_out.json"), args.repeats))
-            afters.append(_run_tree(ROOT, os.path.join(tmp, "both.json"),
-                                    os.path.join(tmp, "after_out.json"), args.repeats))
+                runs.insert(0, ("before", before_tree, "paper.json", befores))
+            for name, tree, corpus, into in (runs if r % 2 == 0 else runs[::-1]):
+                into.append(_run_tree(tree, os.path.join(tmp, corpus),
+                                      os.path.join(tmp, name + "_out.json"), args.repeats))
         before, after = (_merge(befores) if befores else None), _merge(afters)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -50,7 +50,7 @@ def hand_scene():
 @pytest.fixture(scope="module")
 def corpus():
     """>= 300 prompts from all 20 templates over 32 random scenes (sample_scenes)."""
-    scenes = sample_scenes(jax.random.key(7), n=32)
+    scenes = sample_scenes(jax.random.key(7), n=48)  # n as test_language_forms: one compile
     scenes = jax.tree_util.tree_map(np.asarray, scenes)  # cheap host-side indexing
     items, key = [], jax.random.key(11)
     for i in range(32):
@@ -240,7 +240,7 @@ BAD = [
     ("to the left of the white mug", "unknown_object", "The scene has"),
     ("behind the purple cylinder", "ambiguous", "the large cylinder"),
     ("above the ball", "unsupported_direction", "not supported"),
-    ("behind the ball and left of the marker", "multiple_directions", "one direction"),
+    ("behind the ball and left of the marker", "multiple_directions", "one region at a time"),
 ]
 
 

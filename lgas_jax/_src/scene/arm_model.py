@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from flax import struct
 
 from lgas_jax._src.geometry.camera import CameraConfig
 
@@ -75,6 +76,33 @@ CAPSULES = (
 # Self-collision is tested between capsules of bodies at least this many links apart (nearer
 # pairs touch by construction at the joints, as Franka's own self-collision model filters them)
 SELF_GAP = 3
+
+
+@struct.dataclass
+class IKConfig:
+    """Static settings of the viewpoint IK (``arm.view_ik``).
+
+    restarts: start postures per view (the forward-looking seeds first, then random ones);
+    iterations: damped least-squares steps from each; tol_pos (m), tol_deg: how close the
+    camera centre and optical axis must come; probe_spacing (m): distance between the points
+    of the belief collision test along each capsule.
+    """
+
+    restarts: int = struct.field(pytree_node=False, default=8)
+    iterations: int = struct.field(pytree_node=False, default=30)
+    tol_pos: float = struct.field(pytree_node=False, default=0.005)
+    tol_deg: float = struct.field(pytree_node=False, default=1.0)
+    probe_spacing: float = struct.field(pytree_node=False, default=0.03)
+
+    def __post_init__(self):
+        for name, lo, hi in (("restarts", 1, 1024), ("iterations", 1, 10_000)):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not lo <= v <= hi:
+                raise ValueError(f"IKConfig.{name} must be an integer in [{lo}, {hi}], got {v!r}")
+        for name in ("tol_pos", "tol_deg", "probe_spacing"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"IKConfig.{name} must be positive, got {v!r}")
 
 
 def self_pairs():

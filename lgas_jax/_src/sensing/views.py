@@ -1,8 +1,12 @@
 """Viewpoints: the initial overview (Alg. 2, line 2), the search box and feasibility.
 
 A viewpoint is 6 numbers: camera position p then look-at point f, world frame (DESIGN §3).
-Feasible: p in front of the shelf opening or in observed free space inside the shelf (with a
-voxel of clearance), f inside the interior, p within arm reach, and f not too close to p.
+Feasible (``feasible``): p in front of the shelf opening or in observed free space inside the
+shelf (with a voxel of clearance), f inside the interior, and f not too close to p; and the
+arm can take it. With ``ViewConfig.reach_model = "arm"`` (default) the arm's test is
+``arm.view_feasible``: view IK finds a configuration that is collision-free on the belief (the
+arm layer, above this one, adds it). ``"sphere"`` keeps the earlier proxy for comparison: p
+within ``reach`` of ``reach_origin``, tested here.
 """
 
 from __future__ import annotations
@@ -14,19 +18,30 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src.scene.arm_model import IKConfig
 from lgas_jax._src.sensing.voxels import FREE, VoxelState
+
+REACH_MODELS = ("arm", "sphere")
+# the planner's IK budget per candidate view (view_ik's default IKConfig is the thorough one)
+SEARCH_IK = IKConfig(restarts=2, iterations=15)
 
 
 @struct.dataclass
 class ViewConfig:
     """Static limits of the viewpoint search.
 
+    reach_model: "arm" (a view is reachable when the arm's view IK finds a collision-free
+    configuration, ``arm.view_feasible``) or "sphere" (the camera within ``reach`` of
+    ``reach_origin``, the proxy kept for comparison); ik: the IK budget of that test per
+    candidate (restarts, iterations, tolerances);
     reach: arm-reach radius (m) around reach_origin (the shoulder of a Franka-like arm,
-    0.333 m above the base); standoff: how far in front of the opening the camera may go (m);
+    0.333 m above the base), used by reach_model "sphere"; standoff: how far in front of the opening the camera may go (m);
     min_range: least distance from camera to look-at point (m); overview_distance: how far in
     front of the opening the initial viewpoint stands (m).
     """
 
+    reach_model: str = struct.field(pytree_node=False, default="arm")
+    ik: IKConfig = struct.field(pytree_node=False, default=SEARCH_IK)
     reach: float = struct.field(pytree_node=False, default=0.85)
     reach_origin: tuple = struct.field(pytree_node=False, default=(0.0, 0.0, 0.333))
     standoff: float = struct.field(pytree_node=False, default=0.45)
@@ -34,6 +49,11 @@ class ViewConfig:
     overview_distance: float = struct.field(pytree_node=False, default=0.30)
 
     def __post_init__(self):
+        if self.reach_model not in REACH_MODELS:
+            raise ValueError(f"ViewConfig.reach_model must be one of {REACH_MODELS}, got "
+                             f"{self.reach_model!r}")
+        if not isinstance(self.ik, IKConfig):
+            raise ValueError(f"ViewConfig.ik must be an IKConfig, got {type(self.ik).__name__}")
         for name in ("reach", "standoff", "min_range", "overview_distance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -62,7 +82,8 @@ def search_bounds(scene, cfg: ViewConfig | None = None):
 
 
 def feasible(views, scene, state: VoxelState, cfg: ViewConfig | None = None):
-    """(B, 6) viewpoints -> (B,) bool, see the module doc for the rule."""
+    """(B, 6) viewpoints -> (B,) bool: the module doc's rule without the arm's IK test (which
+    ``arm.view_feasible`` adds for reach_model "arm"); with "sphere", the reach sphere."""
     cfg = ViewConfig() if cfg is None else cfg
     p, f = views[..., :3], views[..., 3:]
     lo, hi = scene.shelf_lo, scene.shelf_hi
@@ -71,6 +92,8 @@ def feasible(views, scene, state: VoxelState, cfg: ViewConfig | None = None):
     inside = _in_free_space(p, state)
     f_in = jnp.all((f > lo) & (f < hi), -1)
     reach = jnp.linalg.norm(p - jnp.asarray(cfg.reach_origin), axis=-1) <= cfg.reach
+    if cfg.reach_model != "sphere":
+        reach = True
     far_enough = jnp.linalg.norm(f - p, axis=-1) >= cfg.min_range
     return (in_front | inside) & f_in & reach & far_enough
 
@@ -91,23 +114,30 @@ def _in_free_space(p, state: VoxelState):
     return ok
 
 
-@functools.partial(jax.jit, static_argnames=("n", "cfg", "oversample"))
-def sample_feasible_views(key, scene, state: VoxelState, n: int, cfg: ViewConfig | None = None,
-                          oversample: int = 8):
-    """Draw ``n`` feasible viewpoints: -> (views (n, 6), ok (n,) bool).
-
-    Half the candidates put the camera in front of the opening, half anywhere in the search
-    box (so cameras inside observed free space come up once there is some). The first ``n``
-    feasible candidates are returned; ``ok`` is False where fewer were found.
-    """
+def candidate_views(key, scene, m: int, cfg: ViewConfig | None = None):
+    """(m, 6) random candidates in the search box: half put the camera in front of the
+    opening, half anywhere in the box (so cameras inside observed free space come up once
+    there is some)."""
     cfg = ViewConfig() if cfg is None else cfg
     lower, upper = search_bounds(scene, cfg)
-    m = n * oversample
     k1, k2 = jax.random.split(key)
     u = jax.random.uniform(k1, (m, 6))
     v = lower + u * (upper - lower)
     front_x = scene.shelf_lo[0] - u[:, 0] * cfg.standoff
-    v = v.at[:, 0].set(jnp.where(jax.random.bernoulli(k2, 0.5, (m,)), front_x, v[:, 0]))
+    return v.at[:, 0].set(jnp.where(jax.random.bernoulli(k2, 0.5, (m,)), front_x, v[:, 0]))
+
+
+@functools.partial(jax.jit, static_argnames=("n", "cfg", "oversample"))
+def sample_feasible_views(key, scene, state: VoxelState, n: int, cfg: ViewConfig | None = None,
+                          oversample: int = 8):
+    """Draw ``n`` viewpoints that pass ``feasible``: -> (views (n, 6), ok (n,) bool).
+
+    Candidates from ``candidate_views``; the first ``n`` that pass are returned, ``ok`` is
+    False where fewer were found. The arm's IK test is not applied here
+    (``arm.sample_reachable_views`` applies it).
+    """
+    cfg = ViewConfig() if cfg is None else cfg
+    v = candidate_views(key, scene, n * oversample, cfg)
     ok = feasible(v, scene, state, cfg)
     order = jnp.argsort(~ok, stable=True)[:n]
     return v[order], ok[order]

@@ -12,6 +12,11 @@ from lgas_jax._src.scene.mjcf import scene_to_mjcf
 from lgas_jax._src.sensing.render import Render, render
 from lgas_jax._src.scene.scene import (Scene, SceneConfig, default_scene, make_scene, sample_scene,
                                  sample_scenes)
+from lgas_jax._src.arm.collision import arm_in_collision
+from lgas_jax._src.arm.feasibility import sample_reachable_views, view_feasible
+from lgas_jax._src.arm.ik import view_ik
+from lgas_jax._src.arm.kinematics import arm_forward, link_poses
+from lgas_jax._src.scene.arm_model import IKConfig
 from lgas_jax._src.sensing.views import (ViewConfig, feasible, initial_viewpoint, sample_feasible_views,
                                  search_bounds)
 from lgas_jax._src.sensing.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,

@@ -29,12 +29,15 @@ _DAMPING = 1e-4
 
 # Forward-looking postures, restarts begin here: view_ik solutions for a level camera at
 # (0.35, 0, 0.75), one at (0.35, 0, 0.9) looking 45 degrees down, and cameras at (0.4, +-0.3,
-# 0.8) looking down into a shelf toward (1.2, +-0.1, 0.4)
+# 0.8) looking down into a shelf toward (1.2, +-0.1, 0.4), and two for a low camera near the
+# base (0.25, 0, 0.53) looking 10 degrees down (a near shelf's overview, hard from the others)
 SEEDS = np.asarray([
     (0.0, -0.912, 0.0, -2.656, 0.0, 3.314, 0.785),
     (0.0, -0.689, 0.0, -1.676, 0.0, 1.772, 0.785),
     (-0.429, -0.713, 0.807, -1.860, -0.211, 2.249, 1.578),
     (0.547, -0.801, -0.840, -1.864, 0.044, 2.263, 0.100),
+    (0.065, -1.148, 0.065, -2.552, 2.843, 3.432, 1.140),
+    (0.011, -1.412, -0.087, -3.065, -0.268, 3.118, -2.174),
 ], np.float32)
 
 

@@ -172,8 +172,7 @@ def check_q(q, name: str = "q"):
         j = int(np.argwhere(bad)[0][-1])
         v = float(a[tuple(np.argwhere(bad)[0])])
         raise ValueError(f"{name}: {am.JOINT_NAMES[j]} = {v:.4f} rad is outside its limits "
-                         f"[{Q_LOWER[j]:.4f}, {Q_UPPER[j]:.4f}]; clip it into the range "
-                         "(lgas_jax.ARM_LIMITS)")
+                         f"[{Q_LOWER[j]:.4f}, {Q_UPPER[j]:.4f}]; clip it into that range")
 
 
 def arm_forward(q):

@@ -14,8 +14,11 @@ Choices Alg. 2 leaves open (documented once):
   (Alg. 2 line 1 read literally) and at least one viewpoint is planned. v0 is never counted as
   a viewpoint (the robot starts there).
 * Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
-  ``views.feasible`` on the current belief; when no feasible sample is found the camera goes back
-  to v0 (always reachable). Every iteration counts as one unique viewpoint.
+  ``views.feasible`` on the current belief, and the arm's test (``arm.view_feasible``: view IK
+  finds a configuration collision-free on the belief) on the search's elites, best first (or on
+  every sample, ``ViewConfig.arm_in_search``); when no feasible view is found the camera goes
+  back to v0 (reachable on every sampled scene, tests/test_arm.py). Every iteration counts as
+  one unique viewpoint.
 * Removal phase (lines 9-16): after each observation the per-object frame summary is computed
   (removal.py); while c < c_max, the policy has a candidate and fewer than
   ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as
@@ -36,6 +39,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src.arm.feasibility import view_feasible
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.gmm import gmm_mpc
 from lgas_jax._src.planning.config import SensingConfig
@@ -125,21 +129,31 @@ def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Sco
 
     The scorer's expensive part runs once (the nets' trunk), then every candidate is scored in
     batches; the search box is ``views.search_bounds`` and ``views.feasible`` on ``state``
-    filters it. Returns (view (6,), score ()): the best feasible view, or v0 with score -inf
-    when no sampled view is feasible. visited (V, 6), n_visited: viewpoints already taken;
+    filters it; the arm's test picks the best elite the robot can take (module doc). Returns
+    (view (6,), score ()): the best feasible view, or v0 with score -inf when none is. visited (V, 6), n_visited: viewpoints already taken;
     candidates that repeat one of them (``revisits``) are infeasible.
     """
     mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
     lower, upper = search_bounds(scene, cfg.views)
     score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
 
+    k_arm = jax.random.fold_in(key, 1)
+    arm = cfg.views.reach_model == "arm"
+
     def feas(views):
-        ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
+        if arm and cfg.views.arm_in_search:
+            ok = view_feasible(k_arm, views, scene, state, cfg.views)
+        else:
+            ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
         if visited is None:
             return ok
         return ok & ~revisits(views, visited, n_visited, cfg)
 
-    best, _, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
+    best, elites, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
+    if arm and not cfg.views.arm_in_search:  # the best elite the arm can take
+        valid = jnp.isfinite(scores) & view_feasible(k_arm, elites, scene, state, cfg.views)
+        i = jnp.argmax(valid)
+        best, scores = elites[i], jnp.where(valid[i], scores[i], -jnp.inf)[None]
     ok = jnp.isfinite(scores[0])
     return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), scores[0]
 

@@ -33,20 +33,28 @@ class ViewConfig:
     reach_model: "arm" (a view is reachable when the arm's view IK finds a collision-free
     configuration, ``arm.view_feasible``) or "sphere" (the camera within ``reach`` of
     ``reach_origin``, the proxy kept for comparison); ik: the IK budget of that test per
-    candidate (restarts, iterations, tolerances);
+    candidate (restarts, iterations, tolerances); arm_in_search: False (default): the
+    planner's search filters every sample with the cheap rule of ``feasible`` and the arm's
+    test picks the best of the search's elites the arm can take; True: the arm's test runs on
+    every sample inside the search (exact, about one IK solve per sample: slower);
     reach: arm-reach radius (m) around reach_origin (the shoulder of a Franka-like arm,
     0.333 m above the base), used by reach_model "sphere"; standoff: how far in front of the opening the camera may go (m);
     min_range: least distance from camera to look-at point (m); overview_distance: how far in
-    front of the opening the initial viewpoint stands (m).
+    front of the opening the initial viewpoint stands (m), but never nearer the robot base than
+    overview_min_x (m, along +x): a Panda-class arm folds badly to hold a camera right above
+    its base, so with the shelf 30-70 cm away the overview of a near shelf stands closer to
+    its opening (its reach on every sampled scene is tested in tests/test_arm.py).
     """
 
     reach_model: str = struct.field(pytree_node=False, default="arm")
     ik: IKConfig = struct.field(pytree_node=False, default=SEARCH_IK)
+    arm_in_search: bool = struct.field(pytree_node=False, default=False)
     reach: float = struct.field(pytree_node=False, default=0.85)
     reach_origin: tuple = struct.field(pytree_node=False, default=(0.0, 0.0, 0.333))
     standoff: float = struct.field(pytree_node=False, default=0.45)
     min_range: float = struct.field(pytree_node=False, default=0.10)
     overview_distance: float = struct.field(pytree_node=False, default=0.30)
+    overview_min_x: float = struct.field(pytree_node=False, default=0.25)
 
     def __post_init__(self):
         if self.reach_model not in REACH_MODELS:
@@ -61,14 +69,23 @@ class ViewConfig:
         if len(self.reach_origin) != 3 or not all(math.isfinite(v) for v in self.reach_origin):
             raise ValueError(f"ViewConfig.reach_origin must be 3 finite numbers, got "
                              f"{self.reach_origin!r}")
+        if not (isinstance(self.overview_min_x, (int, float))
+                and math.isfinite(self.overview_min_x)):
+            raise ValueError(f"ViewConfig.overview_min_x must be a finite length, got "
+                             f"{self.overview_min_x!r}")
+        if not isinstance(self.arm_in_search, bool):
+            raise ValueError(f"ViewConfig.arm_in_search must be a bool, got "
+                             f"{self.arm_in_search!r}")
 
 
 def initial_viewpoint(scene, cfg: ViewConfig | None = None):
-    """v0 (6,): from in front of the opening, a little above mid-height, at the interior centre."""
+    """v0 (6,): from in front of the opening (``overview_distance``, at least
+    ``overview_min_x`` from the base), a little above mid-height, at the interior centre."""
     cfg = ViewConfig() if cfg is None else cfg
     lo, hi = scene.shelf_lo, scene.shelf_hi
     centre = (lo + hi) / 2
-    p = jnp.stack([lo[..., 0] - cfg.overview_distance, centre[..., 1],
+    x = jnp.maximum(lo[..., 0] - cfg.overview_distance, cfg.overview_min_x)
+    p = jnp.stack([x, centre[..., 1],
                    centre[..., 2] + 0.25 * (hi[..., 2] - lo[..., 2])], -1)
     return jnp.concatenate([p, centre], -1)
 

@@ -165,6 +165,10 @@ def arm_body_xml(cam: CameraConfig | None = None, indent: str = "    ") -> list[
     return lines
 
 
+# joint ranges are in radians; MuJoCo's compiler reads angles as degrees unless told
+COMPILER_XML = '  <compiler angle="radian" autolimits="true"/>'
+
+
 def arm_default_xml() -> list[str]:
     """The MJCF <default> class ``arm``: hinge joints about z, damped; capsules that collide
     with the scene (contype 2 / conaffinity 1 against the scene's 1 / 1) but not with each
@@ -187,7 +191,7 @@ def arm_contact_xml() -> list[str]:
 
 def arm_mjcf(cam: CameraConfig | None = None) -> str:
     """MJCF text of the arm alone (no scene), base at the world origin."""
-    return "\n".join(['<mujoco model="lgas_panda">',
+    return "\n".join(['<mujoco model="lgas_panda">', COMPILER_XML,
                       '  <asset><material name="default_mat" rgba="1 1 1 1"/></asset>',
                       '  <default>', *arm_default_xml(), '  </default>',
                       '  <worldbody>', *arm_body_xml(cam), '  </worldbody>',

@@ -46,6 +46,7 @@ def scene_to_mjcf(scene: Scene, include_inactive: bool = False, timestep: float 
     active = np.asarray(scene.active)
     lines = [
         '<mujoco model="lgas_shelf">',
+        *([arm_model.COMPILER_XML] if arm else []),
         f'  <option timestep="{timestep}" gravity="0 0 -9.81"/>',
         # mjx.ray indexes materials; a dummy one keeps models without any working there
         '  <asset><material name="default_mat" rgba="1 1 1 1"/></asset>',

@@ -157,8 +157,11 @@ def arm_body_xml(cam: CameraConfig | None = None, indent: str = "    ") -> list[
     lines += [f'{pad}<body name="{BODY_NAMES[8]}" pos="0 0 {FLANGE_D:.9g}" '
               f'quat="{_f((c, 0.0, 0.0, s))}" gravcomp="1">']
     lines += [f"{pad}  {g}" for g in geoms[8]]
+    # the same frame as a site in the OpenCV convention (z forward), for IK libraries (mink)
     lines += [f'{pad}  <camera name="{CAMERA_NAME}" pos="{_f(CAMERA_POS)}" '
               f'xyaxes="{_f(xyaxes)}" fovy="{fovy:.9g}"/>',
+              f'{pad}  <site name="{CAMERA_NAME}_opencv" pos="{_f(CAMERA_POS)}" '
+              f'xyaxes="{_f(np.concatenate([rot[:, 0], rot[:, 1]]))}" size="0.005"/>',
               f"{pad}</body>"]
     for i in range(NUM_JOINTS, -1, -1):
         lines.append(f"{indent + '  ' * i}</body>")

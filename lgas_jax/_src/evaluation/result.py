@@ -32,7 +32,9 @@ class EpisodeResult:
     planning_seconds: wall time of the jitted core (compile excluded, in compile_seconds, 0 when
     cached); parse_seconds: prompt parsing and grounding; robot_seconds: modelled (robot_time.py),
     robot_breakdown: its parts; roi: the Roi; command: the parsed Command (None if an Roi was
-    given); record: the raw EpisodeRecord (NumPy).
+    given); record: the raw EpisodeRecord (NumPy); no_reachable_view: planned viewpoints for
+    which the search found no view the arm can take (the camera went back to v0; ``note`` then
+    says so).
     """
 
     method: str
@@ -57,6 +59,18 @@ class EpisodeResult:
     command: object = None
     record: EpisodeRecord | None = None
     images: list = field(default_factory=list)
+    no_reachable_view: int = 0
+
+    @property
+    def note(self) -> str:
+        """Why the episode ended without success when the arm is the reason, else ''."""
+        if self.success or self.no_reachable_view == 0:
+            return ""
+        if self.no_reachable_view == self.unique_viewpoints:
+            return ("no feasible viewpoint (with the arm: one it can reach, collision-free on what "
+                    "it has seen) was found for this ROI; the camera stayed at the overview")
+        return (f"{self.no_reachable_view} of {self.unique_viewpoints} planned viewpoints found no "
+                "feasible view (one the arm can reach); the camera went back to the overview")
 
     @property
     def total_seconds(self) -> float:
@@ -82,7 +96,8 @@ def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
         planning_seconds=float(extra.pop("planning_seconds", 0.0)),
         compile_seconds=float(extra.pop("compile_seconds", 0.0)),
         parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
-        robot_breakdown=rt, record=rec, **extra)
+        robot_breakdown=rt, record=rec,
+        no_reachable_view=int(np.sum(~np.isfinite(rec.plan_score[:nv]))), **extra)
 
 
 def episode_shots(scene: Scene, result: EpisodeResult) -> list:

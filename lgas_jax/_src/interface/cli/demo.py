@@ -186,6 +186,8 @@ def run(args) -> int:
          f"{100 * cfg.c_max:.0f}%) with {res.unique_viewpoints} viewpoint(s) and "
          f"{res.objects_moved} object(s) moved and put back; modelled robot time "
          f"{res.robot_seconds:.1f} s")
+    if res.note:
+        _say(f"  note: {res.note}")
 
     files.update(images_sheet="images.png", coverage_plot="coverage.png",
                  scene_figure="scene3d.png", summary="summary.json")

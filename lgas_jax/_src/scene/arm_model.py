@@ -22,6 +22,7 @@ import numpy as np
 from flax import struct
 
 from lgas_jax._src.geometry.camera import CameraConfig
+from lgas_jax._src.runtime.checks import check_int, check_number
 
 # (a, d, alpha) of joints 1..7 and of the flange, modified DH, metres / radians
 DH = (
@@ -95,14 +96,10 @@ class IKConfig:
     probe_spacing: float = struct.field(pytree_node=False, default=0.03)
 
     def __post_init__(self):
-        for name, lo, hi in (("restarts", 1, 1024), ("iterations", 1, 10_000)):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not lo <= v <= hi:
-                raise ValueError(f"IKConfig.{name} must be an integer in [{lo}, {hi}], got {v!r}")
+        check_int("IKConfig", "restarts", self.restarts, 1, 1024)
+        check_int("IKConfig", "iterations", self.iterations, 1, 10_000)
         for name in ("tol_pos", "tol_deg", "probe_spacing"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"IKConfig.{name} must be positive, got {v!r}")
+            check_number("IKConfig", name, getattr(self, name), 0.0, lo_open=True)
 
 
 def self_pairs():

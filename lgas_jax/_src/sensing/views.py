@@ -1,6 +1,7 @@
 """Viewpoints: the initial overview (Alg. 2, line 2), the search box and feasibility.
 
-A viewpoint is 6 numbers: camera position p then look-at point f, world frame (DESIGN §3).
+A viewpoint is 6 numbers: camera position p then look-at point f, world frame (docs/DESIGN.md,
+"Conventions").
 Feasible (``feasible``): p in front of the shelf opening or in observed free space inside the
 shelf (with a voxel of clearance), f inside the interior, and f not too close to p; and the
 arm can take it. With ``ViewConfig.reach_model = "arm"`` (default) the arm's test is
@@ -18,6 +19,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src.runtime.checks import check_choice, check_number, check_type
 from lgas_jax._src.scene.arm_model import IKConfig
 from lgas_jax._src.sensing.voxels import FREE, VoxelState
 
@@ -38,7 +40,8 @@ class ViewConfig:
     test picks the best of the search's elites the arm can take; True: the arm's test runs on
     every sample inside the search (exact, about one IK solve per sample: slower);
     reach: arm-reach radius (m) around reach_origin (the shoulder of a Franka-like arm,
-    0.333 m above the base), used by reach_model "sphere"; standoff: how far in front of the opening the camera may go (m);
+    0.333 m above the base), used by reach_model "sphere"; standoff: how far in front of the
+    opening the camera may go (m);
     min_range: least distance from camera to look-at point (m); overview_distance: how far in
     front of the opening the initial viewpoint stands (m), but never nearer the robot base than
     overview_min_x (m, along +x): a Panda-class arm folds badly to hold a camera right above
@@ -57,11 +60,10 @@ class ViewConfig:
     overview_min_x: float = struct.field(pytree_node=False, default=0.25)
 
     def __post_init__(self):
-        if self.reach_model not in REACH_MODELS:
-            raise ValueError(f"ViewConfig.reach_model must be one of {REACH_MODELS}, got "
-                             f"{self.reach_model!r}")
-        if not isinstance(self.ik, IKConfig):
-            raise ValueError(f"ViewConfig.ik must be an IKConfig, got {type(self.ik).__name__}")
+        check_choice("ViewConfig", "reach_model", self.reach_model, REACH_MODELS)
+        check_type("ViewConfig", "ik", self.ik, IKConfig)
+        check_type("ViewConfig", "arm_in_search", self.arm_in_search, bool)
+        check_number("ViewConfig", "overview_min_x", self.overview_min_x, unit="m")
         for name in ("reach", "standoff", "min_range", "overview_distance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -69,13 +71,7 @@ class ViewConfig:
         if len(self.reach_origin) != 3 or not all(math.isfinite(v) for v in self.reach_origin):
             raise ValueError(f"ViewConfig.reach_origin must be 3 finite numbers, got "
                              f"{self.reach_origin!r}")
-        if not (isinstance(self.overview_min_x, (int, float))
-                and math.isfinite(self.overview_min_x)):
-            raise ValueError(f"ViewConfig.overview_min_x must be a finite length, got "
-                             f"{self.overview_min_x!r}")
-        if not isinstance(self.arm_in_search, bool):
-            raise ValueError(f"ViewConfig.arm_in_search must be a bool, got "
-                             f"{self.arm_in_search!r}")
+
 
 
 def initial_viewpoint(scene, cfg: ViewConfig | None = None):

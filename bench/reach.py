@@ -35,7 +35,7 @@ def scene_reach(n, seed):
     grid = lg.GridConfig()
     cfg = lg.IKConfig(restarts=8, iterations=30)
     obj = jax.jit(lambda k, s: object_reach(k, s, cfg))
-    rr = jax.jit(jax.vmap(lambda k, s, b: roi_reach(k, s, b, cfg), in_axes=(0, None, 0)))
+    rr = jax.jit(lambda k, s, b: roi_reach(k, s, b, lg.IKConfig(restarts=4, iterations=30)))
     n_obj = n_obj_out = n_roi = n_roi_out = 0
     depth_out = []
     for i in range(n):
@@ -47,8 +47,9 @@ def scene_reach(n, seed):
         depth_out += (np.asarray(s.obj_pos)[act & ~ok, 0] - float(s.shelf_lo[0])).tolist()
         pairs = np.argwhere(np.asarray(roi_nonempty(s, grid)))
         boxes = jnp.stack([roi_box(s, int(a), int(d)) for a, d in pairs])
-        keys = jax.random.split(jax.random.PRNGKey(1000 + i), len(pairs))
-        reach = np.asarray(rr(keys, s, boxes))
+        # pad to the most ROIs a scene can have: one compile for every scene
+        full = jnp.zeros((4 * s.num_slots, 2, 3)).at[:len(pairs)].set(boxes)
+        reach = np.asarray(rr(jax.random.PRNGKey(1000 + i), s, full))[:len(pairs)]
         n_roi += len(pairs)
         n_roi_out += int((~reach).sum())
     return dict(scenes=n, seed=seed, objects=n_obj, objects_out_of_reach=n_obj_out,

@@ -75,12 +75,14 @@ def _sdf_capsule(local, radius, half_len):
     return jnp.linalg.norm(d, axis=-1) - radius
 
 
-def _shapes(scene):
+def _shapes(scene, objects: bool = True):
     """The scene's convex shapes in one table: centre (N, 3), rot (N, 3, 3) (columns = local
     axes), size (N, 3) MuJoCo sizes, kind (N,) catalog type, live (N,) bool. The five boards
-    come first (boxes); inactive object slots are not live."""
+    come first (boxes); inactive object slots are not live; objects=False: the boards only."""
     bc, bh = shelf_boxes(scene)
     eye = jnp.broadcast_to(jnp.eye(3, dtype=jnp.float32), (5, 3, 3))
+    if not objects:
+        return bc, eye, bh, np.full(5, catalog.BOX, np.int32), jnp.ones(5, bool)
     kinds = np.asarray((catalog.BOX,) * 5 + tuple(scene.slot_types), np.int32)
     return (jnp.concatenate([bc, scene.obj_pos]), jnp.concatenate([eye, quat_to_mat(scene.obj_quat)]),
             jnp.concatenate([bh, scene.obj_size]), kinds,
@@ -169,10 +171,10 @@ def self_collision(a, b):
     return jnp.any(dist < _RADII[i] + _RADII[j], -1)
 
 
-def scene_clearance(a, b, scene):
+def scene_clearance(a, b, scene, objects: bool = True):
     """(..., C) least signed distance of each capsule's axis to the boards and active objects
-    minus its radius (< 0: contact)."""
-    centre, rot, size, kinds, live = _shapes(scene)
+    (objects=False: the boards only) minus its radius (< 0: contact)."""
+    centre, rot, size, kinds, live = _shapes(scene, objects)
     best = jnp.full(a.shape[:-1], jnp.inf)
     for kind in sorted(set(kinds.tolist())):  # one search per kind: each computes one formula
         idx = np.flatnonzero(kinds == kind)
@@ -232,13 +234,14 @@ def belief_collision(a, b, scene, state, spacing: float = 0.03):
     return jnp.any(boards | (inside & ~free), -1)
 
 
-def collision_unchecked(q, scene, state=None, spacing: float = 0.03):
-    """(..., 7) -> (...,) bool, no input checks (for use inside jit)."""
+def collision_unchecked(q, scene, state=None, spacing: float = 0.03, objects: bool = True):
+    """(..., 7) -> (...,) bool, no input checks (for use inside jit); objects=False (exact test
+    only): the shelf boards and the arm itself, as if the shelf were empty."""
     q = jnp.asarray(q, jnp.float32)
     a, b = capsule_segments([q[..., i] for i in range(am.NUM_JOINTS)])
     hit = self_collision(a, b)
     if state is None:
-        return hit | jnp.any(scene_clearance(a, b, scene) < 0, -1)
+        return hit | jnp.any(scene_clearance(a, b, scene, objects) < 0, -1)
     return hit | belief_collision(a, b, scene, state, spacing)
 
 

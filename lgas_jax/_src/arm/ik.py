@@ -134,8 +134,10 @@ def seeds(key, n: int, restarts: int):
     return jnp.concatenate([jnp.broadcast_to(jnp.asarray(fixed), (n,) + fixed.shape), rnd], 1)
 
 
-def view_ik_unchecked(key, views, scene, state=None, cfg: IKConfig | None = None):
-    """``view_ik`` without input checks, for use inside jit."""
+def view_ik_unchecked(key, views, scene, state=None, cfg: IKConfig | None = None,
+                      objects: bool = True):
+    """``view_ik`` without input checks, for use inside jit; objects=False: collision with the
+    shelf boards and the arm itself only (the shelf as if empty)."""
     cfg = IKConfig() if cfg is None else cfg
     restarts, tol_pos, tol_deg = cfg.restarts, cfg.tol_pos, cfg.tol_deg
     views = jnp.asarray(views, jnp.float32)
@@ -143,7 +145,7 @@ def view_ik_unchecked(key, views, scene, state=None, cfg: IKConfig | None = None
     q0 = seeds(key, n, restarts).reshape(n * restarts, am.NUM_JOINTS)
     rep = jnp.repeat(views, restarts, axis=0)
     q, err_p, err_a = solve_views(q0, rep, cfg.iterations)
-    hit = col.collision_unchecked(q, scene, state, cfg.probe_spacing)
+    hit = col.collision_unchecked(q, scene, state, cfg.probe_spacing, objects)
     good = (err_p <= tol_pos) & (err_a <= math.radians(tol_deg)) & ~hit
     cost = jnp.where(good, err_p + 0.1 * err_a, jnp.inf).reshape(n, restarts)
     # fall back to the most accurate (even if infeasible) when no restart succeeds

@@ -19,27 +19,27 @@ from lgas_jax._src.arm.ik import view_ik_unchecked
 from lgas_jax._src.scene.arm_model import IKConfig
 
 
-def _boards_only(scene):
-    return scene.with_active(jnp.zeros_like(scene.active))
-
-
 def object_reach(key, scene, cfg: IKConfig | None = None, standoff: float = 0.12):
     """(K,) bool: the camera reaches ``standoff`` in front of each active object (module doc)."""
     pos = scene.obj_pos
     views = jnp.concatenate([pos - jnp.asarray([standoff, 0.0, 0.0]), pos], -1)
-    _, ok = view_ik_unchecked(key, views, _boards_only(scene), None, cfg)
+    _, ok = view_ik_unchecked(key, views, scene, None, cfg, objects=False)
     return ok & scene.active
 
 
-def roi_reach(key, scene, roi_box, cfg: IKConfig | None = None, n: int = 16,
+def roi_reach(key, scene, roi_boxes, cfg: IKConfig | None = None, n: int = 8,
               standoff: float = 0.45):
-    """() bool: some view from in front of the opening (up to ``standoff`` before it, inside
-    the opening's width and height) looking into the ROI box (2, 3) has an IK solution."""
+    """(R,) bool for ROI boxes (R, 2, 3): some of n views from in front of the opening (up to
+    ``standoff`` before it, inside the opening's width and height) looking into the box has an
+    IK solution (module doc). One batched solve for all R * n views."""
+    r = roi_boxes.shape[0]
     k_p, k_f, k_ik = jax.random.split(key, 3)
     lo, hi = scene.shelf_lo, scene.shelf_hi
-    u = jax.random.uniform(k_p, (n, 3))
-    p = jnp.stack([lo[0] - u[:, 0] * standoff, lo[1] + u[:, 1] * (hi[1] - lo[1]),
-                   lo[2] + u[:, 2] * (hi[2] - lo[2])], -1)
-    f = roi_box[0] + jax.random.uniform(k_f, (n, 3)) * (roi_box[1] - roi_box[0])
-    _, ok = view_ik_unchecked(k_ik, jnp.concatenate([p, f], -1), _boards_only(scene), None, cfg)
-    return jnp.any(ok)
+    u = jax.random.uniform(k_p, (r, n, 3))
+    p = jnp.stack([lo[0] - u[..., 0] * standoff, lo[1] + u[..., 1] * (hi[1] - lo[1]),
+                   lo[2] + u[..., 2] * (hi[2] - lo[2])], -1)
+    box_lo, box_hi = roi_boxes[:, None, 0], roi_boxes[:, None, 1]
+    f = box_lo + jax.random.uniform(k_f, (r, n, 3)) * (box_hi - box_lo)
+    views = jnp.concatenate([p, f], -1).reshape(r * n, 6)
+    _, ok = view_ik_unchecked(k_ik, views, scene, None, cfg, objects=False)
+    return ok.reshape(r, n).any(1)

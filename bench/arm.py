@@ -177,9 +177,13 @@ def main():
     p.add_argument("--ref", type=int, default=30, help="targets mink solves one by one")
     p.add_argument("--configs", type=int, default=3500, help="configurations for kinematics")
     args = p.parse_args()
-    result = dict(benchmark="arm", kinematics=kinematics(args.configs, args.repeats),
-                  ik=ik(args.batch, args.ref, args.repeats), decision=decision(args.repeats),
-                  note="CPU shared with other jobs: compare numbers within this run only")
+    result = dict(benchmark="arm", note="compare numbers within one run only")
+    for name, part in (("decision", lambda: decision(args.repeats)),
+                       ("ik", lambda: ik(args.batch, args.ref, args.repeats)),
+                       ("kinematics", lambda: kinematics(args.configs, args.repeats))):
+        t = time.perf_counter()
+        result[name] = part()
+        print(f"{name}: {time.perf_counter() - t:.0f} s", file=sys.stderr, flush=True)
     write(args.out, result)
 
 

@@ -84,7 +84,8 @@ def _shapes(scene, objects: bool = True):
     if not objects:
         return bc, eye, bh, np.full(5, catalog.BOX, np.int32), jnp.ones(5, bool)
     kinds = np.asarray((catalog.BOX,) * 5 + tuple(scene.slot_types), np.int32)
-    return (jnp.concatenate([bc, scene.obj_pos]), jnp.concatenate([eye, quat_to_mat(scene.obj_quat)]),
+    return (jnp.concatenate([bc, scene.obj_pos]),
+            jnp.concatenate([eye, quat_to_mat(scene.obj_quat)]),
             jnp.concatenate([bh, scene.obj_size]), kinds,
             jnp.concatenate([jnp.ones(5, bool), scene.active]))
 

@@ -6,8 +6,9 @@ error (3), the optical axis minus the wanted direction (3; the difference, not a
 product, so the reversed axis is no solution), and a small-weight roll term that pulls the
 camera's x axis level (the roll-free look-at the renderer images; the pull never blocks a
 solution, ``ok`` ignores roll). The step is dq = J^T (J J^T + mu I)^-1 (-e), a 7x7 Cholesky
-solve written out over the batch, joints clipped into their limits after each step. Restarts: a few forward-looking postures
-(``SEEDS``) and random ones; the best collision-free solution within tolerance wins.
+solve written out over the batch, joints clipped into their limits after each step.
+Restarts: a few forward-looking postures (``SEEDS``) and random ones; the best collision-free
+solution within tolerance wins.
 """
 
 from __future__ import annotations

@@ -130,8 +130,9 @@ def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Sco
     The scorer's expensive part runs once (the nets' trunk), then every candidate is scored in
     batches; the search box is ``views.search_bounds`` and ``views.feasible`` on ``state``
     filters it; the arm's test picks the best elite the robot can take (module doc). Returns
-    (view (6,), score ()): the best feasible view, or v0 with score -inf when none is. visited (V, 6), n_visited: viewpoints already taken;
-    candidates that repeat one of them (``revisits``) are infeasible.
+    (view (6,), score ()): the best feasible view, or v0 with score -inf when none is.
+    visited (V, 6), n_visited: viewpoints already taken; candidates that repeat one of them
+    (``revisits``) are infeasible.
     """
     mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
     lower, upper = search_bounds(scene, cfg.views)

@@ -15,8 +15,9 @@ Choices Alg. 2 leaves open (documented once):
   a viewpoint (the robot starts there).
 * Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
   ``views.feasible`` on the current belief, and the arm's test (``arm.view_feasible``: view IK
-  finds a configuration collision-free on the belief) on the search's elites, best first (or on
-  every sample, ``ViewConfig.arm_in_search``); when no feasible view is found the camera goes
+  finds a configuration collision-free on the belief) on every sample (or, with
+  ``ViewConfig.arm_in_search=False``, on the search's elites, best first); when no feasible view
+  is found the camera goes
   back to v0 (reachable on every sampled scene, tests/test_arm.py). Every iteration counts as
   one unique viewpoint.
 * Removal phase (lines 9-16): after each observation the per-object frame summary is computed

@@ -35,10 +35,12 @@ class ViewConfig:
     reach_model: "arm" (a view is reachable when the arm's view IK finds a collision-free
     configuration, ``arm.view_feasible``) or "sphere" (the camera within ``reach`` of
     ``reach_origin``, the proxy kept for comparison); ik: the IK budget of that test per
-    candidate (restarts, iterations, tolerances); arm_in_search: False (default): the
-    planner's search filters every sample with the cheap rule of ``feasible`` and the arm's
-    test picks the best of the search's elites the arm can take; True: the arm's test runs on
-    every sample inside the search (exact, about one IK solve per sample: slower);
+    candidate (restarts, iterations, tolerances); arm_in_search: True (default): the arm's
+    test runs on every sample inside the search, so the search moves toward views the arm can
+    take (about 3x the decision's time on a CPU, bench/arm.py); False: the search filters with
+    the cheap rule of ``feasible`` only and the arm's test picks the best of its elites the
+    arm can take (cheaper, but when the elites cluster where the arm cannot go, as on the
+    default scene's first decision, the plan falls back to v0);
     reach: arm-reach radius (m) around reach_origin (the shoulder of a Franka-like arm,
     0.333 m above the base), used by reach_model "sphere"; standoff: how far in front of the
     opening the camera may go (m);
@@ -51,7 +53,7 @@ class ViewConfig:
 
     reach_model: str = struct.field(pytree_node=False, default="arm")
     ik: IKConfig = struct.field(pytree_node=False, default=SEARCH_IK)
-    arm_in_search: bool = struct.field(pytree_node=False, default=False)
+    arm_in_search: bool = struct.field(pytree_node=False, default=True)
     reach: float = struct.field(pytree_node=False, default=0.85)
     reach_origin: tuple = struct.field(pytree_node=False, default=(0.0, 0.0, 0.333))
     standoff: float = struct.field(pytree_node=False, default=0.45)

@@ -17,9 +17,8 @@ Choices Alg. 2 leaves open (documented once):
   ``views.feasible`` on the current belief, and the arm's test (``arm.view_feasible``: view IK
   finds a configuration collision-free on the belief) on every sample (or, with
   ``ViewConfig.arm_in_search=False``, on the search's elites, best first); when no feasible view
-  is found the camera goes
-  back to v0 (reachable on every sampled scene, tests/test_arm.py). Every iteration counts as
-  one unique viewpoint.
+  is found the camera goes back to v0 (reachable on every sampled scene, tests/test_arm.py).
+  Every iteration counts as one unique viewpoint.
 * Removal phase (lines 9-16): after each observation the per-object frame summary is computed
   (removal.py); while c < c_max, the policy has a candidate and fewer than
   ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as

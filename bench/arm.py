@@ -15,7 +15,7 @@ Measured in one run, compile apart (common.timeit), on this machine:
   "arm" with arm_in_search (the test on every sample); the arm's share of a decision, and
   the arm's test alone on the K elites.
 
-Run: python bench/arm.py [--batch 1000] [--ref 30]
+Run: python bench/arm.py [--batch 1000] [--ref 30] [--parts decision,ik,kinematics]
 """
 
 from __future__ import annotations
@@ -176,11 +176,14 @@ def main():
     p.add_argument("--batch", type=int, default=1000, help="IK targets in one batched solve")
     p.add_argument("--ref", type=int, default=30, help="targets mink solves one by one")
     p.add_argument("--configs", type=int, default=3500, help="configurations for kinematics")
+    p.add_argument("--parts", default="decision,ik,kinematics", help="comma-separated parts")
     args = p.parse_args()
     result = dict(benchmark="arm", note="compare numbers within one run only")
     for name, part in (("decision", lambda: decision(args.repeats)),
                        ("ik", lambda: ik(args.batch, args.ref, args.repeats)),
                        ("kinematics", lambda: kinematics(args.configs, args.repeats))):
+        if name not in args.parts.split(","):
+            continue
         t = time.perf_counter()
         result[name] = part()
         print(f"{name}: {time.perf_counter() - t:.0f} s", file=sys.stderr, flush=True)

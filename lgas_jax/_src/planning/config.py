@@ -11,6 +11,7 @@ import math
 import numpy as np
 from flax import struct
 
+from lgas_jax._src.arm.grasp import GraspConfig
 from lgas_jax._src.geometry.camera import CameraConfig
 from lgas_jax._src.planning.gmm import MPCConfig
 from lgas_jax._src.models.predict import check_trunk_dtype
@@ -73,6 +74,8 @@ class SensingConfig:
     (1 + S) x H x W x 8 bytes per episode.
     trunk_dtype: "float32" (default) or "bfloat16": the learned scorers' 3D-CNN trunk computes
     in this dtype (weights cast at each decision; features and head stay float32).
+    grasp: a ``GraspConfig`` (default): an object can be removed only when the arm can grasp it
+    now (arm.grasp); None: any visible object can be taken out (no arm; for comparison).
     """
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
@@ -94,6 +97,7 @@ class SensingConfig:
     sensor_noise: SensorNoise | None = struct.field(pytree_node=False, default=None)
     keep_frames: bool = struct.field(pytree_node=False, default=False)
     trunk_dtype: str = struct.field(pytree_node=False, default="float32")
+    grasp: GraspConfig | None = struct.field(pytree_node=False, default_factory=GraspConfig)
 
     def __post_init__(self):
         if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
@@ -130,6 +134,9 @@ class SensingConfig:
             raise ValueError(f"SensingConfig.sensor_noise must be None or a SensorNoise, got "
                              f"{type(self.sensor_noise).__name__}")
         check_trunk_dtype(self.trunk_dtype, "SensingConfig.trunk_dtype")
+        if self.grasp is not None and not isinstance(self.grasp, GraspConfig):
+            raise ValueError(f"SensingConfig.grasp must be None or a GraspConfig, got "
+                             f"{type(self.grasp).__name__}")
         if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
             raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
                              f"{self.ig_step!r}")
@@ -157,4 +164,5 @@ class SensingConfig:
                     mpc=m(self.mpc), cheap_mpc=m(self.cheap_mpc), ig_step=self.ig_step,
                     reach=self.views.reach, trunk_dtype=self.trunk_dtype,
                     sensor_noise=None if self.sensor_noise is None
-                    else self.sensor_noise.to_dict())
+                    else self.sensor_noise.to_dict(),
+                    grasp=None if self.grasp is None else self.grasp.to_dict())

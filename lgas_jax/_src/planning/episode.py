@@ -20,7 +20,10 @@ Choices Alg. 2 leaves open (documented once):
   (removal.py); while c < c_max, the policy has a candidate and fewer than
   ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as
   ``active = False``, i.e. carried to a staging area outside the shelf, where it neither occludes
-  nor is seen -- and the scene is observed again from the SAME viewpoint.
+  nor is seen -- and the scene is observed again from the SAME viewpoint. With
+  ``SensingConfig.grasp`` the policy only chooses among objects the arm can grasp now
+  (``arm.grasp.graspable``: reach solved once per episode, collisions with what is present
+  tested at every decision); those it skips are marked in ``EpisodeRecord.grasp_skipped``.
 * Restoration (line 17): after the phase every removed object is put back (the next plan sees
   ``scene.active`` again). Voxel labels only rise, so space observed while an object was away
   stays observed (the coverage of eq. 1 counts it as seen).
@@ -36,10 +39,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src.arm.grasp import grasp_candidates, graspable
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.gmm import gmm_mpc
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.planning.removal import frame_objects, select_object
+from lgas_jax._src.planning.removal import candidates, frame_objects, select_object
 from lgas_jax._src.planning.scorers import Scorer, make_score_fn
 from lgas_jax._src.sensing.noise import apply_sensor_noise, frame_noise_key
 from lgas_jax._src.scene.scene import Scene
@@ -58,6 +62,9 @@ class EpisodeRecord:
     viewpoint; step_view (S,): viewpoint index of each step (-1 = padding); step_coverage (S,):
     ROI coverage after the step; step_active (S, K): objects present in the step's image;
     n_views, n_steps, objects_moved: counts; coverage0: after v0; coverage: final; success;
+    step_grasp (S, 2, 7): joint angles (pre-grasp, grasp) of the object removed before step s
+    (zeros where none); grasp_skipped (K,): objects the policy would have taken at some
+    decision but the arm could not grasp then (arm.grasp; all False with cfg.grasp None);
     frame_depth (1 + S, H, W) float32, frame_seg (1 + S, H, W) int32: the images the episode
     integrated (0 = I^0, s + 1 = step s; zeros past n_steps), only with cfg.keep_frames, else
     None.
@@ -76,6 +83,8 @@ class EpisodeRecord:
     coverage0: jax.Array
     coverage: jax.Array
     success: jax.Array
+    step_grasp: jax.Array
+    grasp_skipped: jax.Array
     frame_depth: jax.Array | None = None
     frame_seg: jax.Array | None = None
 
@@ -88,11 +97,16 @@ def _empty_record(num_views: int, num_steps: int, num_slots: int) -> EpisodeReco
         step_removed=i32(num_steps), step_coverage=jnp.zeros(num_steps),
         step_active=jnp.zeros((num_steps, num_slots), bool), n_views=jnp.int32(0),
         n_steps=jnp.int32(0), objects_moved=jnp.int32(0), coverage0=jnp.float32(0),
-        coverage=jnp.float32(0), success=jnp.bool_(False))
+        coverage=jnp.float32(0), success=jnp.bool_(False),
+        step_grasp=jnp.zeros((num_steps, 2, 7), jnp.float32),
+        grasp_skipped=jnp.zeros(num_slots, bool))
 
 
-def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None) -> EpisodeRecord:
+def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None,
+         grasp_q=None) -> EpisodeRecord:
     i = rec.n_steps
+    if grasp_q is not None:
+        rec = rec.replace(step_grasp=rec.step_grasp.at[i].set(grasp_q))
     if rec.frame_depth is not None:  # cfg.keep_frames: image i + 1 is this step's
         rec = rec.replace(frame_depth=rec.frame_depth.at[i + 1].set(frame.depth),
                           frame_seg=rec.frame_seg.at[i + 1].set(frame.seg))
@@ -183,9 +197,24 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
         return state, coverage(state, roi_mask), info, r
 
-    def choose(key, info, active):
-        return select_object(key, info, active, policy, cfg.min_block_score,
-                             cfg.min_visible_points)
+    # reach of every object's grasps, once (objects only leave and come back to their place)
+    grasps = (None if cfg.grasp is None else
+              grasp_candidates(jax.random.fold_in(key, 0x67726173), scene, cfg.grasp))
+
+    def choose(key, info, active, rec):
+        """Lines 9, 15: the next object among those the arm can grasp now; the others the
+        policy would have taken are marked in rec.grasp_skipped. -> (slot, found, its grasp's
+        joint angles (2, 7), rec)."""
+        if grasps is None:
+            slot, found = select_object(key, info, active, policy, cfg.min_block_score,
+                                        cfg.min_visible_points)
+            return slot, found, jnp.zeros((2, 7)), rec
+        can, q = graspable(grasps, scene, active, cfg.grasp)
+        wanted = candidates(info, active, policy, cfg.min_block_score, cfg.min_visible_points)
+        rec = rec.replace(grasp_skipped=rec.grasp_skipped | (wanted & ~can))
+        slot, found = select_object(key, info, active, policy, cfg.min_block_score,
+                                    cfg.min_visible_points, graspable=can)
+        return slot, found, q[jnp.maximum(slot, 0)], rec
 
     def view_cond(c):
         _, _, cov, rec = c
@@ -207,22 +236,22 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         # copy of the renderer and the frame summary: pass i = 0 observes v with every object
         # in place, pass i >= 1 first takes out the object chosen after pass i - 1.
         def rm_cond(d):
-            _, cov, _, _, found, i, _ = d
+            _, cov, _, _, _, found, i, _ = d
             return (i == 0) | ((cov < cfg.c_max) & found & (i <= r_max))  # line 10
 
         def rm_body(d):
-            state, _, active, slot, _, i, rec = d
+            state, _, active, slot, gq, _, i, rec = d
             removed = jnp.where(i > 0, slot, -1)
             # lines 12-13: pop, carry to the staging area
             active = jnp.where(i > 0, active.at[slot].set(False), active)
             state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # lines 8, 14
-            rec = _log(rec, vi, removed, cov, active, r)
-            slot, found = choose(jax.random.fold_in(k_rm, i), info, active)  # lines 9, 15
-            return state, cov, active, slot, found, i + 1, rec
+            rec = _log(rec, vi, removed, cov, active, r, jnp.where(i > 0, gq, 0.0))
+            slot, found, gq, rec = choose(jax.random.fold_in(k_rm, i), info, active, rec)
+            return state, cov, active, slot, gq, found, i + 1, rec
 
-        state, cov, _, _, _, passes, rec = jax.lax.while_loop(
-            rm_cond, rm_body, (state, cov, scene.active, jnp.int32(0), jnp.bool_(False),
-                               jnp.int32(0), rec))
+        state, cov, _, _, _, _, passes, rec = jax.lax.while_loop(
+            rm_cond, rm_body, (state, cov, scene.active, jnp.int32(0), jnp.zeros((2, 7)),
+                               jnp.bool_(False), jnp.int32(0), rec))
         n_rm = passes - 1
         # line 17: restoration -- the next iteration plans and looks with scene.active again
         rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,

@@ -1,0 +1,1 @@
+"""The robot arm: model, kinematics, IK, collision, grasps and motion planning."""

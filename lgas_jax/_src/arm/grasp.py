@@ -10,12 +10,15 @@ finger axis):
 * pose: the fingertip centre (TCP) goes ``min(depth along a, finger_depth)`` past the object's
   near face (front) or below its top (top), a front grasp no lower than ``finger_clearance``
   above the shelf floor; the pre-grasp stands ``retreat`` back along -a;
-* reach: ``arm_pose_ik`` finds joint angles for both poses within the joint limits;
+* reach: ``tcp_ik`` finds joint angles for both poses within the joint limits (damped least
+  squares from ``restarts`` starts, the grasp solved from the pre-grasp's solution so that the
+  approach is a short joint move);
 * collision: the arm at both configurations is free of the shelf and of the OTHER objects
   present now (``arm_in_collision``; the grasped object itself is left out: the fingers wrap it);
-* way out: pulled out toward the opening -- front: lifted ``lift``; top: lifted until its top
-  is ``hand_height`` below the shelf ceiling -- the object's box meets no other present object's
-  box (axis-aligned boxes: conservative for yawed objects).
+* way out (``GraspConfig.way_out``, off by default): pulled out toward the opening -- front:
+  lifted ``lift``; top: lifted until its top is ``hand_height`` below the shelf ceiling -- the
+  object's box meets no other present object's box (axis-aligned boxes: conservative for
+  yawed objects). Off, an object is carried out as if the others let it pass.
 
 Boxes and lying objects are approached from the front along the face normal nearest to +x;
 upright round objects along +x. The top grasp closes across the narrower horizontal axis.
@@ -48,7 +51,8 @@ class GraspConfig:
     centre may go past the near face or below the top; finger_clearance: least height of a front
     grasp's fingertip centre above the shelf floor; retreat: pre-grasp stand-off along the
     approach; lift: how high a front-grasped object is raised to slide out; hand_height: room
-    the hand needs above a top-grasped object (fingertip centre to the top of the hand + margin).
+    the hand needs above a top-grasped object (fingertip centre to the top of the hand + margin);
+    way_out: also require a free way out (module doc); restarts, iterations: of ``tcp_ik``.
     """
 
     max_opening: float = struct.field(pytree_node=False, default=0.08)
@@ -57,6 +61,9 @@ class GraspConfig:
     retreat: float = struct.field(pytree_node=False, default=0.08)
     lift: float = struct.field(pytree_node=False, default=0.01)
     hand_height: float = struct.field(pytree_node=False, default=0.16)
+    way_out: bool = struct.field(pytree_node=False, default=False)
+    restarts: int = struct.field(pytree_node=False, default=8)
+    iterations: int = struct.field(pytree_node=False, default=60)
 
     def __post_init__(self):
         for name in ("max_opening", "finger_depth", "finger_clearance", "retreat", "lift",
@@ -64,6 +71,17 @@ class GraspConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"GraspConfig.{name} must be a positive length (m), got {v!r}")
+        for name in ("restarts", "iterations"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 1000):
+                raise ValueError(f"GraspConfig.{name} must be an integer in [1, 1000], got {v!r}")
+        if not isinstance(self.way_out, bool):
+            raise ValueError(f"GraspConfig.way_out must be a bool, got {self.way_out!r}")
+
+    def to_dict(self) -> dict:
+        return {f: getattr(self, f) for f in ("max_opening", "finger_depth", "finger_clearance",
+                                              "retreat", "lift", "hand_height", "way_out",
+                                              "restarts", "iterations")}
 
 
 def half_extent(types, size, rot, u):
@@ -155,3 +173,135 @@ def way_out(scene: Scene, active, cfg: GraspConfig | None = None):
     other = active[None, :] & ~jnp.eye(k, dtype=bool)
     blocked = jnp.any((y_hit & in_front & other)[..., None] & z_hit, axis=1)  # (K, 2)
     return ~blocked & jnp.stack([jnp.ones(k, bool), room], -1)
+
+
+TCP_Z = 0.1034  # fingertip centre on the hand's z axis (Franka hand's TCP)
+
+
+def tcp_forward(q):
+    """(..., 7) joint angles -> (..., 4, 4) world pose of the TCP: the hand frame moved
+    ``TCP_Z`` along its z (z = approach, y = finger axis)."""
+    from lgas_jax._src.arm.kinematics import body_frames, to_matrix
+
+    q = jnp.asarray(q, jnp.float32)
+    qs = [q[..., i] for i in range(7)]
+    rot, pos = body_frames(qs)[-1]
+    pos = [p + TCP_Z * rot[k][2] for k, p in enumerate(pos)]
+    return to_matrix(rot, pos, qs[0])
+
+
+def _pose_error(q, target):
+    """(6,) error of the TCP at q (7,) to target (4, 4): position, then rotation (axis-angle
+    of the small rotation taking the TCP frame onto the target's), and the (6, 7) Jacobian."""
+    from lgas_jax._src.arm.kinematics import body_frames
+
+    qs = [q[i] for i in range(7)]
+    frames = body_frames(qs)
+    rot, pos = frames[-1]
+    rot = jnp.array([[jnp.asarray(rot[i][j], jnp.float32) for j in range(3)] for i in range(3)])
+    pos = jnp.stack([jnp.asarray(p, jnp.float32) for p in pos]) + TCP_Z * rot[:, 2]
+    e_p = target[:3, 3] - pos
+    e_r = 0.5 * jnp.cross(rot, target[:3, :3], axis=0).sum(-1)
+    cols = []
+    for i in range(1, 8):  # joint i turns body i about its own z axis at its origin
+        r_i, o_i = frames[i]
+        z = jnp.stack([jnp.asarray(r_i[k][2], jnp.float32) for k in range(3)])
+        o = jnp.stack([jnp.asarray(v, jnp.float32) for v in o_i])
+        cols.append(jnp.concatenate([jnp.cross(z, pos - o), z]))
+    return jnp.concatenate([e_p, e_r]), jnp.stack(cols, -1)
+
+
+def tcp_ik_from(q0, target, iterations: int, damping: float = 1e-2):
+    """Damped least squares from q0 (7,) toward the TCP pose target (4, 4), joint limits by
+    clipping. -> (q (7,), position error (m), rotation error (rad))."""
+    from lgas_jax._src.arm.kinematics import Q_LOWER, Q_UPPER
+
+    lo, hi = jnp.asarray(Q_LOWER), jnp.asarray(Q_UPPER)
+
+    def step(q, _):
+        e, jac = _pose_error(q, target)
+        dq = jac.T @ jnp.linalg.solve(jac @ jac.T + damping ** 2 * jnp.eye(6), e)
+        return jnp.clip(q + jnp.clip(dq, -0.5, 0.5), lo, hi), None
+
+    q, _ = jax.lax.scan(step, q0, None, length=iterations)
+    e, _ = _pose_error(q, target)
+    rel = target[:3, :3].T @ tcp_forward(q)[:3, :3]
+    ang = jnp.arccos(jnp.clip((jnp.trace(rel) - 1) / 2, -1.0, 1.0))
+    return q, jnp.linalg.norm(e[:3]), ang
+
+
+@struct.dataclass
+class GraspSet:
+    """Every object's grasp candidates, solved for reach (arrays of ONE scene).
+
+    q (K, A, 2, 7): joint angles at the pre-grasp and the grasp of candidate a (APPROACHES);
+    reach (K, A): both solved within POS_TOL / ANGLE_TOL and the joint limits; fits (K, A):
+    ``grasp_poses``' width / height test.
+    """
+
+    q: jax.Array
+    reach: jax.Array
+    fits: jax.Array
+
+
+POS_TOL = 0.002  # m
+ANGLE_TOL = math.radians(2.0)
+
+
+def grasp_candidates(key, scene: Scene, cfg: GraspConfig | None = None) -> GraspSet:
+    """Solve the IK of every object's grasp candidates (``grasp_poses``) for ONE scene.
+
+    ``cfg.restarts`` starts (the first Franka's ready pose, the rest uniform in the joint
+    limits, shared by all candidates); each solves the pre-grasp, then the grasp from there; the
+    start whose two poses are met with the smallest error is kept.
+    """
+    from lgas_jax._src.arm.kinematics import Q_LOWER, Q_UPPER
+    from lgas_jax._src.scene.arm_model import Q_READY
+
+    cfg = GraspConfig() if cfg is None else cfg
+    grasp, pre, fits = grasp_poses(scene, cfg)
+    lo, hi = jnp.asarray(Q_LOWER), jnp.asarray(Q_UPPER)
+    seeds = lo + jax.random.uniform(key, (cfg.restarts, 7)) * (hi - lo)
+    seeds = seeds.at[0].set(jnp.asarray(Q_READY, jnp.float32))
+
+    def solve(t_pre, t_grasp):
+        def one(q0):
+            qp, ep, ap = tcp_ik_from(q0, t_pre, cfg.iterations)
+            qg, eg, ag = tcp_ik_from(qp, t_grasp, cfg.iterations // 2)
+            ok = (ep < POS_TOL) & (eg < POS_TOL) & (ap < ANGLE_TOL) & (ag < ANGLE_TOL)
+            return jnp.stack([qp, qg]), ok, ep + eg + 0.1 * (ap + ag)
+
+        qs, ok, err = jax.vmap(one)(seeds)
+        best = jnp.argmin(jnp.where(ok, err, jnp.inf + err))
+        return qs[best], ok[best]
+
+    k, a = fits.shape
+    q, reach = jax.vmap(solve)(pre.reshape(k * a, 4, 4), grasp.reshape(k * a, 4, 4))
+    return GraspSet(q=q.reshape(k, a, 2, 7), reach=reach.reshape(k, a), fits=fits)
+
+
+def graspable(grasps: GraspSet, scene: Scene, active, cfg: GraspConfig | None = None):
+    """Which objects the arm can grasp now, with the objects ``active`` (K,) present.
+
+    A candidate is feasible when it fits, is reached, and the arm at its pre-grasp and grasp is
+    free of the shelf and of every other present object (``arm_in_collision``), and -- with
+    cfg.way_out -- the object has a way out. Returns (can (K,) bool, q (K, 2, 7): the first
+    feasible candidate's pre-grasp and grasp joint angles, zeros where none).
+    """
+    from lgas_jax._src.arm.collision import arm_in_collision
+
+    cfg = GraspConfig() if cfg is None else cfg
+    k, a = grasps.reach.shape
+    slots = jnp.arange(k)
+
+    def hits(i, q):  # the grasped object itself is left out: the fingers wrap it
+        return arm_in_collision(q, scene.with_active(active & (slots != i)))
+
+    coll = jax.vmap(hits)(slots, grasps.q.reshape(k, a * 2, 7)).reshape(k, a, 2).any(-1)
+    ok = grasps.fits & grasps.reach & ~coll
+    if cfg.way_out:
+        ok = ok & way_out(scene, active, cfg)[:, _TOP.astype(jnp.int32)]
+    first = jnp.argmax(ok, axis=1)
+    can = ok.any(1) & active
+    q = jnp.where(can[:, None, None], grasps.q[slots, first], 0.0)
+    return can, q

@@ -29,22 +29,22 @@ import time
 
 import numpy as np
 
-JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
+from lgas_jax._src.scene import arm_model
 
 
 @dataclasses.dataclass(frozen=True)
 class MotionConfig:
     """Settings of ``plan_motion`` (static).
 
-    time_limit_s: RRT-Connect's planning time per query; simplify_s: time for OMPL's path
-    simplifier (0 = none); margin: clearance (m) every checked state keeps from obstacles;
+    time_limit_s: RRT-Connect's planning time per query; shortcut: shorten the path with OMPL's
+    PathSimplifier (vertex reduction and rope shortcuts); margin: clearance (m) every checked state keeps from obstacles;
     range: RRT-Connect's extension step (rad, 0 = OMPL's default); try_direct: use the straight
     joint-space segment when it is valid; velocity_scale, accel_scale: fraction of the joint
     speed and acceleration limits the durations assume (a cautious arm in a confined shelf).
     """
 
     time_limit_s: float = 1.0
-    simplify_s: float = 0.05
+    shortcut: bool = True
     margin: float = 0.005
     range: float = 0.0
     try_direct: bool = True
@@ -56,7 +56,7 @@ class MotionConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"MotionConfig.{name} must be a positive number, got {v!r}")
-        for name in ("simplify_s", "range"):
+        for name in ("range",):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"MotionConfig.{name} must be finite and >= 0, got {v!r}")
@@ -111,8 +111,9 @@ class ArmScene:
     """One scene with the arm in MuJoCo (``scene_to_mjcf(scene, arm=True)``), for collision
     queries and plans on the host. ``exclude`` (object slots) leaves objects out of the checks.
 
-    Only contacts between an arm geom (the kinematic tree that holds ``joint1``) and any other
-    geom count, as in ``arm_in_collision``.
+    Every contact of an arm geom (the kinematic tree that holds ``joint1``) counts: with the shelf
+    and objects, and the arm's self-collision pairs (``arm_model.self_pairs``), as in
+    ``arm_in_collision``.
     """
 
     def __init__(self, scene=None, xml: str | None = None):
@@ -125,11 +126,17 @@ class ArmScene:
         self._mj = mujoco
         m = self.model = mujoco.MjModel.from_xml_string(xml)
         self.data = mujoco.MjData(m)
-        jids = [m.joint(n).id for n in JOINT_NAMES]
+        jids = [m.joint(n).id for n in arm_model.JOINT_NAMES]
         self.qadr = np.array([m.jnt_qposadr[j] for j in jids])
-        self.lower, self.upper = (np.array(m.jnt_range[jids, i], np.float64) for i in (0, 1))
+        self.lower = np.asarray(arm_model.Q_LOWER, np.float64)
+        self.upper = np.asarray(arm_model.Q_UPPER, np.float64)
         root = m.body_rootid[m.jnt_bodyid[jids[0]]]
         self.arm_geom = m.body_rootid[m.geom_bodyid] == root
+        # only contacts with the arm are wanted: the scene's geoms stop colliding with each other
+        # (conaffinity 2 meets the arm's contype 2; the arm's own pairs are explicit)
+        m.geom_contype[~self.arm_geom] = 0
+        m.geom_conaffinity[~self.arm_geom] = 2
+        self._margin = None
         self._contype = m.geom_contype.copy()
         self._conaff = m.geom_conaffinity.copy()
         self.object_geoms = {}
@@ -174,16 +181,17 @@ class ArmScene:
         (< 0: penetration)."""
         m, d = self.model, self.data
         self.checks += 1
-        m.geom_margin[self.arm_geom] = margin
+        if margin != self._margin:
+            m.geom_margin[self.arm_geom] = margin
+            m.pair_margin[:] = margin  # the explicit pairs are the arm's self-collision pairs
+            self._margin = margin
         d.qpos[self.qadr] = q
         self._mj.mj_kinematics(m, d)
         self._mj.mj_collision(m, d)
-        n = d.ncon
-        if n == 0:
+        if d.ncon == 0:
             return margin
-        g = d.contact.geom[:n]
-        mine = self.arm_geom[g[:, 0]] != self.arm_geom[g[:, 1]]
-        return float(min(margin, d.contact.dist[:n][mine].min())) if mine.any() else margin
+        # every contact involves the arm: the scene's geoms do not collide with each other
+        return float(min(margin, d.contact.dist[:d.ncon].min()))
 
     def in_collision(self, q) -> bool:
         """MuJoCo's verdict on one configuration (7,): an arm geom in contact (distance < 0)."""
@@ -224,8 +232,6 @@ class ArmScene:
     def plan(self, q_start, q_goal, cfg: MotionConfig | None = None, seed: int = 0,
              exclude=()) -> MotionPlan:
         """A collision-free joint path from q_start to q_goal (see the module doc)."""
-        from lgas_jax._src.scene import arm_model
-
         cfg = MotionConfig() if cfg is None else cfg
         a, b = self.check_q(q_start, "q_start"), self.check_q(q_goal, "q_goal")
         t0 = time.perf_counter()
@@ -236,10 +242,8 @@ class ArmScene:
         finally:
             self.exclude(())
         ok = path is not None
-        vmax = np.asarray(arm_model.VELOCITY_LIMITS) * cfg.velocity_scale
-        amax = np.asarray(arm_model.ACCEL_LIMITS) * cfg.accel_scale
         return MotionPlan(path=path if ok else a[None], ok=ok, status=status,
-                          duration=path_duration(path, vmax, amax) if ok else float("nan"),
+                          duration=path_duration(path, *joint_limits(cfg)) if ok else float("nan"),
                           plan_seconds=time.perf_counter() - t0, checks=self.checks - checks0)
 
     def _plan(self, a, b, cfg, seed):
@@ -274,9 +278,13 @@ class ArmScene:
         ss.solve(cfg.time_limit_s)
         if not ss.haveExactSolutionPath():
             return None, "timeout"
-        if cfg.simplify_s > 0:
-            ss.simplifySolution(cfg.simplify_s)
-        path = np.array([st[0:7] for st in ss.getSolutionPath().getStates()], np.float64)
+        sol = ss.getSolutionPath()
+        if cfg.shortcut:  # OMPL's vertex reduction and shortcuts (no B-spline smoothing)
+            simp = og.PathSimplifier(si)
+            simp.reduceVertices(sol)
+            simp.ropeShortcutPath(sol)
+            simp.reduceVertices(sol)
+        path = np.array([st[0:7] for st in sol.getStates()], np.float64)
         path[0], path[-1] = a, b
         return path, "rrt_connect"
 
@@ -297,11 +305,9 @@ def plan_motion(q_start, q_goal, scene, cfg: MotionConfig | None = None, seed: i
 def joint_limits(cfg: MotionConfig | None = None):
     """(speed (7,), acceleration (7,)) the durations assume: the arm's limits times the
     config's scales."""
-    from lgas_jax._src.scene import arm_model
-
     cfg = MotionConfig() if cfg is None else cfg
-    return (np.asarray(arm_model.VELOCITY_LIMITS, np.float64) * cfg.velocity_scale,
-            np.asarray(arm_model.ACCEL_LIMITS, np.float64) * cfg.accel_scale)
+    return (np.asarray(arm_model.QD_MAX, np.float64) * cfg.velocity_scale,
+            np.asarray(arm_model.QDD_MAX, np.float64) * cfg.accel_scale)
 
 
 def straight_duration(q_from, q_to, cfg: MotionConfig | None = None) -> float:

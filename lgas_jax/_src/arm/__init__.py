@@ -1,1 +1,1 @@
-"""The robot arm: model, kinematics, IK, collision, grasps and motion planning."""
+"""The robot arm: kinematics, inverse kinematics for viewpoints, collision, feasibility."""

@@ -1,8 +1,9 @@
 """Grasp feasibility: which objects the arm can take out of the shelf now.
 
-An object can be removed when one of its grasps is feasible. Each object has a FRONT grasp
-(the hand comes in horizontally from the shelf opening, +x) and a TOP grasp (straight down),
-each with the fingers closing either way round (roll 0 or pi), so A = 4 candidates. For a
+An object can be removed when one of its grasps is feasible. Each object has two FRONT grasps
+(the hand comes in from the shelf opening, +x: horizontally, and pitched ``down_deg`` down) and
+a TOP grasp (straight down), each with the fingers closing either way round (roll 0 or pi), so
+A = 6 candidates (``APPROACHES``). For a
 candidate with approach a and finger closing axis c (tool z = a, tool y = c, the Panda hand's
 finger axis):
 
@@ -33,14 +34,17 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from lgas_jax._src.scene.catalog import BOX, CAPSULE, CYLINDER
 from lgas_jax._src.scene.scene import Scene, quat_to_mat
 
-APPROACHES = ("front", "front_flipped", "top", "top_flipped")  # candidate a of (K, A) arrays
-_TOP = jnp.array([False, False, True, True])
-_FLIP = jnp.array([1.0, -1.0, 1.0, -1.0])
+# candidate a of (K, A) arrays: approach direction, fingers closing one way or the other
+APPROACHES = ("front", "front_flipped", "front_down", "front_down_flipped", "top", "top_flipped")
+_TOP = np.array([False, False, False, False, True, True])
+_DOWN = np.array([False, False, True, True, False, False])
+_FLIP = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 
 
 @struct.dataclass
@@ -52,17 +56,20 @@ class GraspConfig:
     grasp's fingertip centre above the shelf floor; retreat: pre-grasp stand-off along the
     approach; lift: how high a front-grasped object is raised to slide out; hand_height: room
     the hand needs above a top-grasped object (fingertip centre to the top of the hand + margin);
-    way_out: also require a free way out (module doc); restarts, iterations: of ``tcp_ik``.
+    down_deg: pitch of the second front approach below the horizontal (the hand comes in from
+    above the front, so its palm clears the floor); way_out: also require a free way out
+    (module doc); restarts, iterations: of the grasp IK.
     """
 
     max_opening: float = struct.field(pytree_node=False, default=0.08)
     finger_depth: float = struct.field(pytree_node=False, default=0.03)
-    finger_clearance: float = struct.field(pytree_node=False, default=0.015)
+    finger_clearance: float = struct.field(pytree_node=False, default=0.025)
     retreat: float = struct.field(pytree_node=False, default=0.08)
     lift: float = struct.field(pytree_node=False, default=0.01)
     hand_height: float = struct.field(pytree_node=False, default=0.16)
+    down_deg: float = struct.field(pytree_node=False, default=40.0)
     way_out: bool = struct.field(pytree_node=False, default=False)
-    restarts: int = struct.field(pytree_node=False, default=8)
+    restarts: int = struct.field(pytree_node=False, default=6)
     iterations: int = struct.field(pytree_node=False, default=60)
 
     def __post_init__(self):
@@ -75,12 +82,16 @@ class GraspConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 1000):
                 raise ValueError(f"GraspConfig.{name} must be an integer in [1, 1000], got {v!r}")
+        if not (isinstance(self.down_deg, (int, float)) and 0 < self.down_deg < 90):
+            raise ValueError(f"GraspConfig.down_deg must be in (0, 90) degrees, got "
+                             f"{self.down_deg!r}")
         if not isinstance(self.way_out, bool):
             raise ValueError(f"GraspConfig.way_out must be a bool, got {self.way_out!r}")
 
     def to_dict(self) -> dict:
         return {f: getattr(self, f) for f in ("max_opening", "finger_depth", "finger_clearance",
-                                              "retreat", "lift", "hand_height", "way_out",
+                                              "retreat", "lift", "hand_height", "down_deg",
+                                              "way_out",
                                               "restarts", "iterations")}
 
 
@@ -136,7 +147,10 @@ def grasp_poses(scene: Scene, cfg: GraspConfig | None = None):
               & (tcp_f[:, 2] <= top_z - 0.005))
     fits_t = 2 * jnp.minimum(w1, w2) <= cfg.max_opening
 
-    a = jnp.where(_TOP[None, :, None], -ez, a_front[:, None, :])          # (K, A, 3)
+    pitch = math.radians(cfg.down_deg)
+    a_down = math.cos(pitch) * a_front - math.sin(pitch) * ez
+    a = jnp.where(_TOP[None, :, None], -ez,
+                  jnp.where(_DOWN[None, :, None], a_down[:, None], a_front[:, None]))  # (K, A, 3)
     c = jnp.where(_TOP[None, :, None], c_top[:, None], c_front[:, None]) * _FLIP[None, :, None]
     tcp = jnp.where(_TOP[None, :, None], tcp_t[:, None], tcp_f[:, None])
     rotm = jnp.stack([jnp.cross(c, a), c, a], -1)                        # columns x, y, z
@@ -236,33 +250,54 @@ class GraspSet:
 
     q (K, A, 2, 7): joint angles at the pre-grasp and the grasp of candidate a (APPROACHES);
     reach (K, A): both solved within POS_TOL / ANGLE_TOL and the joint limits; fits (K, A):
-    ``grasp_poses``' width / height test.
+    ``grasp_poses``' width / height test; fixed (K, A): the arm at either pose meets a shelf
+    board or itself; clear (K, A, K): least clearance (m) of the arm at either pose to each
+    object slot (< 0: contact), so that a collision test with any set of present objects is a
+    mask and a min.
     """
 
     q: jax.Array
     reach: jax.Array
     fits: jax.Array
+    fixed: jax.Array
+    clear: jax.Array
 
 
 POS_TOL = 0.002  # m
 ANGLE_TOL = math.radians(2.0)
 
 
-def grasp_candidates(key, scene: Scene, cfg: GraspConfig | None = None) -> GraspSet:
-    """Solve the IK of every object's grasp candidates (``grasp_poses``) for ONE scene.
+def _clearances(q, scene: Scene):
+    """Arm at q (..., 7) against the scene: (boards or self-collision (...,) bool, clearance
+    to each object slot (..., K) in m), from ``arm.collision``'s capsules and signed distances
+    (its scene_clearance, kept per shape)."""
+    from lgas_jax._src.arm import collision as col
 
-    ``cfg.restarts`` starts (the first Franka's ready pose, the rest uniform in the joint
+    a, b = col.capsule_segments([q[..., i] for i in range(7)])
+    centre, rot, size, kinds, _ = col._shapes(scene)
+    d = None
+    for kind in sorted(set(kinds.tolist())):  # one search per kind, as scene_clearance
+        idx = np.flatnonzero(kinds == kind)
+        dk = col._segment_min(kinds[idx], a, b, centre[idx], rot[idx], size[idx])
+        d = {**(d or {}), **{int(i): dk[..., j] for j, i in enumerate(idx)}}
+    per = jnp.stack([d[i] for i in range(len(kinds))], -1) - col._RADII[:, None]  # (..., C, N)
+    boards = jnp.any(per[..., :5] < 0, axis=(-2, -1)) | col.self_collision(a, b)
+    return boards, per[..., 5:].min(-2)
+
+
+def grasp_candidates(key, scene: Scene, cfg: GraspConfig | None = None) -> GraspSet:
+    """Solve the IK of every object's grasp candidates (``grasp_poses``) for ONE scene, and
+    the arm's clearance there to the boards and to each object.
+
+    ``cfg.restarts`` starts (view_ik's forward-looking postures, then uniform in the joint
     limits, shared by all candidates); each solves the pre-grasp, then the grasp from there; the
     start whose two poses are met with the smallest error is kept.
     """
-    from lgas_jax._src.arm.kinematics import Q_LOWER, Q_UPPER
-    from lgas_jax._src.scene.arm_model import Q_READY
+    from lgas_jax._src.arm.ik import seeds as ik_seeds
 
     cfg = GraspConfig() if cfg is None else cfg
     grasp, pre, fits = grasp_poses(scene, cfg)
-    lo, hi = jnp.asarray(Q_LOWER), jnp.asarray(Q_UPPER)
-    seeds = lo + jax.random.uniform(key, (cfg.restarts, 7)) * (hi - lo)
-    seeds = seeds.at[0].set(jnp.asarray(Q_READY, jnp.float32))
+    seeds = ik_seeds(key, 1, cfg.restarts)[0]  # view_ik's forward-looking postures, then random
 
     def solve(t_pre, t_grasp):
         def one(q0):
@@ -277,30 +312,29 @@ def grasp_candidates(key, scene: Scene, cfg: GraspConfig | None = None) -> Grasp
 
     k, a = fits.shape
     q, reach = jax.vmap(solve)(pre.reshape(k * a, 4, 4), grasp.reshape(k * a, 4, 4))
-    return GraspSet(q=q.reshape(k, a, 2, 7), reach=reach.reshape(k, a), fits=fits)
+    q = q.reshape(k, a, 2, 7)
+    fixed, clear = _clearances(q, scene)
+    return GraspSet(q=q, reach=reach.reshape(k, a), fits=fits, fixed=fixed.any(-1),
+                    clear=clear.min(-2))
 
 
 def graspable(grasps: GraspSet, scene: Scene, active, cfg: GraspConfig | None = None):
     """Which objects the arm can grasp now, with the objects ``active`` (K,) present.
 
     A candidate is feasible when it fits, is reached, and the arm at its pre-grasp and grasp is
-    free of the shelf and of every other present object (``arm_in_collision``), and -- with
-    cfg.way_out -- the object has a way out. Returns (can (K,) bool, q (K, 2, 7): the first
-    feasible candidate's pre-grasp and grasp joint angles, zeros where none).
+    free of the shelf, of itself and of every other present object (the grasped object itself
+    is left out: the fingers wrap it), and -- with cfg.way_out -- the object has a way out.
+    Returns (can (K,) bool, q (K, 2, 7): the first feasible candidate's pre-grasp and grasp
+    joint angles, zeros where none).
     """
-    from lgas_jax._src.arm.collision import arm_in_collision
-
     cfg = GraspConfig() if cfg is None else cfg
-    k, a = grasps.reach.shape
+    k = grasps.reach.shape[0]
     slots = jnp.arange(k)
-
-    def hits(i, q):  # the grasped object itself is left out: the fingers wrap it
-        return arm_in_collision(q, scene.with_active(active & (slots != i)))
-
-    coll = jax.vmap(hits)(slots, grasps.q.reshape(k, a * 2, 7)).reshape(k, a, 2).any(-1)
-    ok = grasps.fits & grasps.reach & ~coll
+    others = active[None, :] & (slots[:, None] != slots[None, :])  # (K, K)
+    hit = jnp.any((grasps.clear < 0) & others[:, None, :], -1)     # (K, A)
+    ok = grasps.fits & grasps.reach & ~grasps.fixed & ~hit
     if cfg.way_out:
-        ok = ok & way_out(scene, active, cfg)[:, _TOP.astype(jnp.int32)]
+        ok = ok & way_out(scene, active, cfg)[:, _TOP.astype(np.int32)]
     first = jnp.argmax(ok, axis=1)
     can = ok.any(1) & active
     q = jnp.where(can[:, None, None], grasps.q[slots, first], 0.0)

@@ -14,8 +14,9 @@ finger axis):
 * reach: ``tcp_ik`` finds joint angles for both poses within the joint limits (damped least
   squares from ``restarts`` starts, the grasp solved from the pre-grasp's solution so that the
   approach is a short joint move);
-* collision: the arm at both configurations is free of the shelf and of the OTHER objects
-  present now (``arm_in_collision``; the grasped object itself is left out: the fingers wrap it);
+* collision: the arm at both configurations is free of the shelf, of itself and of the OTHER
+  objects present now (the grasped object itself is left out: the fingers wrap it), by a lower
+  bound of ``arm.collision``'s distances (``_clearances``), so a grasp called free is free;
 * way out (``GraspConfig.way_out``, off by default): pulled out toward the opening -- front:
   lifted ``lift``; top: lifted until its top is ``hand_height`` below the shelf ceiling -- the
   object's box meets no other present object's box (axis-aligned boxes: conservative for
@@ -267,20 +268,23 @@ POS_TOL = 0.002  # m
 ANGLE_TOL = math.radians(2.0)
 
 
+PROBES = 10  # points along each capsule's axis for the grasp collision test
+
+
 def _clearances(q, scene: Scene):
     """Arm at q (..., 7) against the scene: (boards or self-collision (...,) bool, clearance
-    to each object slot (..., K) in m), from ``arm.collision``'s capsules and signed distances
-    (its scene_clearance, kept per shape)."""
+    to each object slot (..., K) in m), a lower bound from ``arm.collision``'s capsules and
+    signed distances: the least signed distance at PROBES points along each capsule's axis,
+    less half their spacing (a signed distance changes at most 1 m per m), less the radius."""
     from lgas_jax._src.arm import collision as col
 
-    a, b = col.capsule_segments([q[..., i] for i in range(7)])
+    a, b = col.capsule_segments([q[..., i] for i in range(7)])            # (..., C, 3)
+    t = jnp.linspace(0.0, 1.0, PROBES)
+    pts = a[..., None, :] + t[:, None] * (b - a)[..., None, :]            # (..., C, P, 3)
     centre, rot, size, kinds, _ = col._shapes(scene)
-    d = None
-    for kind in sorted(set(kinds.tolist())):  # one search per kind, as scene_clearance
-        idx = np.flatnonzero(kinds == kind)
-        dk = col._segment_min(kinds[idx], a, b, centre[idx], rot[idx], size[idx])
-        d = {**(d or {}), **{int(i): dk[..., j] for j, i in enumerate(idx)}}
-    per = jnp.stack([d[i] for i in range(len(kinds))], -1) - col._RADII[:, None]  # (..., C, N)
+    d = col._sdf(kinds, pts, centre, rot, size).min(-2)                   # (..., C, N)
+    half = jnp.linalg.norm(b - a, axis=-1) / (2 * (PROBES - 1))
+    per = d - (half + col._RADII)[..., None]
     boards = jnp.any(per[..., :5] < 0, axis=(-2, -1)) | col.self_collision(a, b)
     return boards, per[..., 5:].min(-2)
 

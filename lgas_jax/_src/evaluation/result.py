@@ -12,7 +12,7 @@ import numpy as np
 
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, episode_robot_seconds
 from lgas_jax._src.scene.scene import Scene
 
 if TYPE_CHECKING:  # episode.py builds results from its records: it imports this module
@@ -30,8 +30,11 @@ class EpisodeResult:
     is a new viewpoint); removed_per_view: slots removed at each viewpoint, in order;
     images: [I^0, I^1, ..., I^n] rgb (H, W, 3) uint8, or [] when not rendered;
     planning_seconds: wall time of the jitted core (compile excluded, in compile_seconds, 0 when
-    cached); parse_seconds: prompt parsing and grounding; robot_seconds: modelled (robot_time.py),
-    robot_breakdown: its parts; roi: the Roi; command: the parsed Command (None if an Roi was
+    cached); parse_seconds: prompt parsing and grounding; robot_seconds: the episode's arm
+    motions planned with RRT-Connect and timed under the joint limits, plus constants for the
+    gripper and the captures (robot_time.py); robot_breakdown: its parts, "failed" (motions that
+    could not be planned, each in "plans" with why); grasp_skipped: objects the removal policy
+    would have taken but the arm could not grasp then; roi: the Roi; command: the parsed Command (None if an Roi was
     given); record: the raw EpisodeRecord (NumPy).
     """
 
@@ -53,6 +56,7 @@ class EpisodeResult:
     parse_seconds: float
     robot_seconds: float
     robot_breakdown: dict
+    grasp_skipped: int = 0
     roi: object = None
     command: object = None
     record: EpisodeRecord | None = None
@@ -65,14 +69,15 @@ class EpisodeResult:
 
 
 def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
-                       robot: RobotTimeModel = ROBOT, **extra) -> EpisodeResult:
-    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy)."""
+                       robot: RobotTimeModel = ROBOT, *, scene: Scene, **extra) -> EpisodeResult:
+    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy); ``scene``
+    is the episode's scene (its arm motions are planned for the robot time)."""
     rec = jax.tree_util.tree_map(np.asarray, rec)
     nv, ns = int(rec.n_views), int(rec.n_steps)
-    views, removals = rec.views[:nv], rec.removals[:nv]
+    views = rec.views[:nv]
     step_view, removed = rec.step_view[:ns], rec.step_removed[:ns]
     per_view = [[int(s) for s in removed[(step_view == i) & (removed >= 0)]] for i in range(nv)]
-    rt = robot_seconds(v0, views, removals, robot)
+    rt = episode_robot_seconds(scene, rec, v0, robot)
     return EpisodeResult(
         method=method, prompt=prompt, success=bool(rec.success),
         objects_moved=int(rec.objects_moved), unique_viewpoints=nv,
@@ -82,7 +87,8 @@ def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
         planning_seconds=float(extra.pop("planning_seconds", 0.0)),
         compile_seconds=float(extra.pop("compile_seconds", 0.0)),
         parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
-        robot_breakdown=rt, record=rec, **extra)
+        robot_breakdown=rt, grasp_skipped=int(np.asarray(rec.grasp_skipped).sum()), record=rec,
+        **extra)
 
 
 def episode_shots(scene: Scene, result: EpisodeResult) -> list:

@@ -215,7 +215,7 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     rec = jax.block_until_ready(exe(*args))
     plan_s = time.perf_counter() - t0
     res = result_from_record(rec, initial_viewpoint(scene, cfg.views), m.name,
-                             prompt if isinstance(prompt, str) else "", robot,
+                             prompt if isinstance(prompt, str) else "", robot, scene=scene,
                              planning_seconds=plan_s, compile_seconds=compile_s,
                              parse_seconds=parse_s, roi=roi, command=cmd)
     if images:

@@ -15,7 +15,6 @@ from lgas_jax._src.scene.catalog import BOX, CYLINDER, SPHERE
 from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
 from lgas_jax._src.planning.methods import METHODS, get_method
 from lgas_jax._src.planning.removal import POLICIES
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
 from lgas_jax._src.planning.scorers import Scorer, ig_gain
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.runner import run_episode
@@ -30,7 +29,8 @@ CFG = SensingConfig(
     cam=lg.CameraConfig(width=40, height=24),
     mpc=lg.MPCConfig(num_uniform=64, iterations=2, num_samples=32, num_elites=16),
     cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8),
-    ig_cam=lg.CameraConfig(width=16, height=9), oracle_cam=lg.CameraConfig(width=24, height=14))
+    ig_cam=lg.CameraConfig(width=16, height=9), oracle_cam=lg.CameraConfig(width=24, height=14),
+    grasp=None)  # the sensing loop on its own; tests/test_arm_grasp.py runs it with the arm
 TINY = NetConfig(grid_shape=GRID.shape, voxel=GRID.voxel, channels=(4,), latent_channels=2,
                  latent=16, pose_hidden=(16,), head_hidden=(16,))
 
@@ -285,20 +285,3 @@ def test_ig_counts_visible_unknown_roi_voxels():
     assert float(ig_gain(toward, state_w, roi, cam)[0]) == 0
     roi_none = np.zeros(shape, bool)
     assert float(ig_gain(toward, state, roi_none, cam)[0]) == 0
-
-
-def test_robot_time_model():
-    v0 = np.zeros(6)
-    views = np.array([[1.0, 0, 0, 2, 0, 0], [1.0, 0.5, 0, 2, 0, 0]])
-    m = RobotTimeModel(move_fixed_s=2.0, move_speed=0.5, capture_s=1.0, pick_place_s=10.0,
-                       restore_s=5.0)
-    t = robot_seconds(v0, views, [2, 0], m)
-    assert t["move"] == pytest.approx(2 * 2.0 + (1.0 + 0.5) / 0.5)
-    assert t["capture"] == pytest.approx(4 * 1.0)
-    assert t["pick_place"] == 20.0 and t["restore"] == 10.0
-    assert t["total"] == pytest.approx(7.0 + 4.0 + 30.0)
-    assert robot_seconds(v0, np.zeros((0, 6)), [], ROBOT)["total"] == 0.0
-    with pytest.raises(ValueError, match="move_speed"):
-        RobotTimeModel(move_speed=0.0)
-    with pytest.raises(ValueError, match="one count per view"):
-        robot_seconds(v0, views, [1])

@@ -222,12 +222,12 @@ class ArmScene:
                              f"{q.shape}")
         if not np.all(np.isfinite(q)):
             raise ValueError(f"{name} has NaN or inf: {q}")
-        bad = (q < self.lower - 1e-9) | (q > self.upper + 1e-9)
+        bad = (q < self.lower - 1e-4) | (q > self.upper + 1e-4)  # float32 limits pass
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(f"{name}[{i}] = {q[i]:.4f} rad is outside joint{i + 1}'s limits "
                              f"[{self.lower[i]:.4f}, {self.upper[i]:.4f}]; clip it into range")
-        return q
+        return np.clip(q, self.lower, self.upper)
 
     def plan(self, q_start, q_goal, cfg: MotionConfig | None = None, seed: int = 0,
              exclude=()) -> MotionPlan:

@@ -39,7 +39,9 @@ class MotionConfig:
     time_limit_s: RRT-Connect's planning time per query; shortcut: shorten the path with OMPL's
     PathSimplifier (vertex reduction and rope shortcuts); margin: clearance (m) every checked state keeps from obstacles;
     range: RRT-Connect's extension step (rad, 0 = OMPL's default); try_direct: use the straight
-    joint-space segment when it is valid; velocity_scale, accel_scale: fraction of the joint
+    joint-space segment when it is valid; planner: the OMPL geometric planner (``RRTConnect``,
+    the paper's; another name of ``ompl.geometric``, e.g. ``RRT``, for comparison);
+    velocity_scale, accel_scale: fraction of the joint
     speed and acceleration limits the durations assume (a cautious arm in a confined shelf).
     """
 
@@ -48,6 +50,7 @@ class MotionConfig:
     margin: float = 0.005
     range: float = 0.0
     try_direct: bool = True
+    planner: str = "RRTConnect"
     velocity_scale: float = 0.3
     accel_scale: float = 0.3
 
@@ -268,8 +271,11 @@ class ArmScene:
         ss.setStateValidityChecker(lambda s: self.clearance(s[0:7], margin) >= margin)
         si = ss.getSpaceInformation()
         si.setStateValidityCheckingResolution(step / space.getMaximumExtent())
-        planner = og.RRTConnect(si)
-        if cfg.range > 0:
+        if not hasattr(og, cfg.planner):
+            raise ValueError(f"MotionConfig.planner: ompl.geometric has no planner "
+                             f"{cfg.planner!r}; use 'RRTConnect' (default) or e.g. 'RRT'")
+        planner = getattr(og, cfg.planner)(si)
+        if cfg.range > 0 and hasattr(planner, "setRange"):
             planner.setRange(cfg.range)
         ss.setPlanner(planner)
         s, g = space.allocState(), space.allocState()
@@ -286,7 +292,7 @@ class ArmScene:
             simp.reduceVertices(sol)
         path = np.array([st[0:7] for st in sol.getStates()], np.float64)
         path[0], path[-1] = a, b
-        return path, "rrt_connect"
+        return path, "rrt_connect" if cfg.planner == "RRTConnect" else cfg.planner
 
 
 def plan_motion(q_start, q_goal, scene, cfg: MotionConfig | None = None, seed: int = 0,

@@ -64,7 +64,7 @@ class EpisodeResult:
 
     @property
     def total_seconds(self) -> float:
-        """Prompt parsing + planning (wall) + modelled robot time."""
+        """Prompt parsing + planning (wall) + robot time (planned arm motions)."""
         return self.parse_seconds + self.planning_seconds + self.robot_seconds
 
 

@@ -5,7 +5,7 @@ argument shapes, so timed calls never include compilation; ``start_precompile`` 
 several programs at once in the background (evaluate.py: every method's, while it prepares the
 scenes and prompts).
 ``run_episode`` runs ONE scene from a prompt: prompt -> ROI (§III-B), the jitted core, timing,
-modelled robot time, and the images the user sees, re-rendered from the record.
+robot time from planned arm motions, and the images the user sees, re-rendered from the record.
 """
 
 from __future__ import annotations

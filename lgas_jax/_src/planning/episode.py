@@ -4,7 +4,7 @@
 over planned viewpoints, an inner one over the removal phase at each viewpoint. It returns a
 fixed-size ``EpisodeRecord`` (never images); ``jax.vmap`` batches it over scenes (evaluate.py).
 runner.py is the Python edge: the compiled programs and ``run_episode`` (prompt -> ROI,
-§III-B, the jitted core, timing, modelled robot time, the images the user sees).
+§III-B, the jitted core, timing, robot time, the images the user sees).
 
 Choices Alg. 2 leaves open (documented once):
 

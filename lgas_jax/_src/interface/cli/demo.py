@@ -184,8 +184,12 @@ def run(args) -> int:
     verdict = "SUCCESS" if res.success else "FAILED"
     _say(f"{verdict}: {100 * res.final_coverage:.1f}% of the ROI observed (c_max "
          f"{100 * cfg.c_max:.0f}%) with {res.unique_viewpoints} viewpoint(s) and "
-         f"{res.objects_moved} object(s) moved and put back; modelled robot time "
-         f"{res.robot_seconds:.1f} s")
+         f"{res.objects_moved} object(s) moved and put back; robot time (planned motions) "
+         f"{res.robot_seconds:.1f} s"
+         + (f"; {res.robot_breakdown['failed']} motion(s) could not be planned"
+            if res.robot_breakdown.get("failed") else "")
+         + (f"; {res.grasp_skipped} object(s) skipped: the arm could not grasp them"
+            if res.grasp_skipped else ""))
 
     files.update(images_sheet="images.png", coverage_plot="coverage.png",
                  scene_figure="scene3d.png", summary="summary.json")

@@ -21,7 +21,7 @@ if TYPE_CHECKING:  # episode.py builds results from its records: it imports this
 
 @dataclass
 class EpisodeResult:
-    """One episode as the user sees it (DESIGN §2). Steps as in EpisodeRecord, n = n_steps.
+    """One episode as the user sees it (docs/DESIGN.md, "Data flow"). Steps as in EpisodeRecord, n = n_steps.
 
     success: coverage >= c_max within max_views viewpoints; objects_moved: removals (each also
     restored); unique_viewpoints: planned viewpoints (v0 excluded); coverage0: after v0;
@@ -34,8 +34,10 @@ class EpisodeResult:
     motions planned with RRT-Connect and timed under the joint limits, plus constants for the
     gripper and the captures (robot_time.py); robot_breakdown: its parts, "failed" (motions that
     could not be planned, each in "plans" with why); grasp_skipped: objects the removal policy
-    would have taken but the arm could not grasp then; roi: the Roi; command: the parsed Command (None if an Roi was
-    given); record: the raw EpisodeRecord (NumPy).
+    would have taken but the arm could not grasp then; roi: the Roi; command: the parsed
+    Command (None if an Roi was given); record: the raw EpisodeRecord (NumPy);
+    no_reachable_view: planned viewpoints for which the search found no view the arm can take
+    (the camera went back to v0; ``note`` then says so).
     """
 
     method: str
@@ -61,6 +63,18 @@ class EpisodeResult:
     command: object = None
     record: EpisodeRecord | None = None
     images: list = field(default_factory=list)
+    no_reachable_view: int = 0
+
+    @property
+    def note(self) -> str:
+        """Why the episode ended without success when the arm is the reason, else ''."""
+        if self.success or self.no_reachable_view == 0:
+            return ""
+        if self.no_reachable_view == self.unique_viewpoints:
+            return ("no feasible viewpoint (with the arm: one it can reach, collision-free on what "
+                    "it has seen) was found for this ROI; the camera stayed at the overview")
+        return (f"{self.no_reachable_view} of {self.unique_viewpoints} planned viewpoints found no "
+                "feasible view (one the arm can reach); the camera went back to the overview")
 
     @property
     def total_seconds(self) -> float:
@@ -88,7 +102,7 @@ def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
         compile_seconds=float(extra.pop("compile_seconds", 0.0)),
         parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
         robot_breakdown=rt, grasp_skipped=int(np.asarray(rec.grasp_skipped).sum()), record=rec,
-        **extra)
+        no_reachable_view=int(np.sum(~np.isfinite(rec.plan_score[:nv]))), **extra)
 
 
 def episode_shots(scene: Scene, result: EpisodeResult) -> list:

@@ -190,6 +190,8 @@ def run(args) -> int:
             if res.robot_breakdown.get("failed") else "")
          + (f"; {res.grasp_skipped} object(s) skipped: the arm could not grasp them"
             if res.grasp_skipped else ""))
+    if res.note:
+        _say(f"  note: {res.note}")
 
     files.update(images_sheet="images.png", coverage_plot="coverage.png",
                  scene_figure="scene3d.png", summary="summary.json")

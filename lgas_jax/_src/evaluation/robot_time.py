@@ -188,7 +188,10 @@ def episode_motions(scene, rec, v0, key=None):
 
     key = jax.random.PRNGKey(0) if key is None else key
     nv, ns = int(rec.n_views), int(rec.n_steps)
-    views = np.concatenate([np.asarray(v0, np.float32)[None], np.asarray(rec.views[:nv])])
+    # all max_views rows (unused ones repeat v0): one view_ik compile for every episode
+    views = np.asarray(rec.views, np.float32).copy()
+    views[nv:] = np.asarray(v0, np.float32)
+    views = np.concatenate([np.asarray(v0, np.float32)[None], views])
     q, ok = (np.asarray(a) for a in view_ik(key, jnp.asarray(views), scene))
     qs = [q[i].astype(np.float64) if ok[i] else None for i in range(nv + 1)]
     phases = [[] for _ in range(nv)]

@@ -146,6 +146,7 @@ def test_removal_heap_skips_ungraspable_objects():
     assert not bool(found) and int(slot) == -1
 
 
+@pytest.mark.slow  # view_ik's compile and ten planned motions: ~1 min on 2 busy cores
 def test_robot_seconds_from_planned_motions(world):
     scene, grasps = world
     can, q = (np.asarray(a) for a in graspable(grasps, scene, scene.active))

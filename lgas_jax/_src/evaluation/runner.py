@@ -217,7 +217,7 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     res = result_from_record(rec, initial_viewpoint(scene, cfg.views), m.name,
                              prompt if isinstance(prompt, str) else "", robot,
                              planning_seconds=plan_s, compile_seconds=compile_s,
-                             parse_seconds=parse_s, roi=roi, command=cmd)
+                             parse_seconds=parse_s, roi=roi, command=cmd, scene=scene)
     if images:
         res.images = episode_images(scene, res, cfg)
     return res

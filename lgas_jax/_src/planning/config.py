@@ -14,6 +14,7 @@ from flax import struct
 from lgas_jax._src.arm.grasp import GraspConfig
 from lgas_jax._src.geometry.camera import CameraConfig
 from lgas_jax._src.planning.gmm import MPCConfig
+from lgas_jax._src.planning.relocation import RELOCATIONS, PlacementConfig
 from lgas_jax._src.models.predict import check_trunk_dtype
 from lgas_jax._src.sensing.noise import SensorNoise
 from lgas_jax._src.sensing.views import ViewConfig
@@ -76,6 +77,12 @@ class SensingConfig:
     in this dtype (weights cast at each decision; features and head stay float32).
     grasp: a ``GraspConfig`` (default): an object can be removed only when the arm can grasp it
     now (arm.grasp); None: any visible object can be taken out (no arm; for comparison).
+    relocation: where a removed object goes (Alg. 2 lines 12-13). "shelf" (default): to a spot
+    on the shelf board outside the ROI (planning/relocation.py, searched with ``placement``),
+    where it stands and occludes until the restoration puts it back; an object with no spot
+    stays, and the policy takes the next one. "staging": out of the shelf to a staging area,
+    where it neither occludes nor is seen (``max_removals_per_view`` is its capacity).
+    placement: the ``PlacementConfig`` of the "shelf" search.
     """
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
@@ -98,6 +105,9 @@ class SensingConfig:
     keep_frames: bool = struct.field(pytree_node=False, default=False)
     trunk_dtype: str = struct.field(pytree_node=False, default="float32")
     grasp: GraspConfig | None = struct.field(pytree_node=False, default_factory=GraspConfig)
+    relocation: str = struct.field(pytree_node=False, default="shelf")
+    placement: PlacementConfig = struct.field(pytree_node=False,
+                                              default_factory=PlacementConfig)
 
     def __post_init__(self):
         if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
@@ -137,6 +147,12 @@ class SensingConfig:
         if self.grasp is not None and not isinstance(self.grasp, GraspConfig):
             raise ValueError(f"SensingConfig.grasp must be None or a GraspConfig, got "
                              f"{type(self.grasp).__name__}")
+        if self.relocation not in RELOCATIONS:
+            raise ValueError(f"SensingConfig.relocation must be one of {RELOCATIONS}, got "
+                             f"{self.relocation!r}")
+        if not isinstance(self.placement, PlacementConfig):
+            raise ValueError(f"SensingConfig.placement must be a PlacementConfig, got "
+                             f"{type(self.placement).__name__}")
         if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
             raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
                              f"{self.ig_step!r}")
@@ -165,4 +181,5 @@ class SensingConfig:
                     reach=self.views.reach, trunk_dtype=self.trunk_dtype,
                     sensor_noise=None if self.sensor_noise is None
                     else self.sensor_noise.to_dict(),
-                    grasp=None if self.grasp is None else self.grasp.to_dict())
+                    grasp=None if self.grasp is None else self.grasp.to_dict(),
+                    relocation=self.relocation, placement=self.placement.to_dict())

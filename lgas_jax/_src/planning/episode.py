@@ -18,14 +18,19 @@ Choices Alg. 2 leaves open (documented once):
   to v0 (always reachable). Every iteration counts as one unique viewpoint.
 * Removal phase (lines 9-16): after each observation the per-object frame summary is computed
   (removal.py); while c < c_max, the policy has a candidate and fewer than
-  ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as
-  ``active = False``, i.e. carried to a staging area outside the shelf, where it neither occludes
-  nor is seen -- and the scene is observed again from the SAME viewpoint. With
+  ``removals_per_view`` objects were removed, the chosen object is taken out and the scene is
+  observed again from the SAME viewpoint. ``SensingConfig.relocation`` says where it goes:
+  "shelf" (default) -- to a spot on the board outside the ROI in observed free space that the
+  arm can reach (planning/relocation.py); it is rendered there and occludes, and the policy does
+  not take it again in this phase; an object with no spot stays where it is and the policy
+  takes the next one (counted in ``EpisodeRecord.place_failed`` / ``place_refused``) --
+  or "staging" -- ``active = False``, carried to a staging area outside the shelf, where it
+  neither occludes nor is seen. With
   ``SensingConfig.grasp`` the policy only chooses among objects the arm can grasp now
   (``arm.grasp.graspable``: reach solved once per episode, collisions with what is present
   tested at every decision); those it skips are marked in ``EpisodeRecord.grasp_skipped``.
-* Restoration (line 17): after the phase every removed object is put back (the next plan sees
-  ``scene.active`` again). Voxel labels only rise, so space observed while an object was away
+* Restoration (line 17): after the phase every removed object is put back where it stood (the
+  next plan and phase start from ``scene`` itself: poses and ``active`` exactly as given). Voxel labels only rise, so space observed while an object was away
   stays observed (the coverage of eq. 1 counts it as seen).
 * Success: c >= c_max with at most ``max_views`` planned viewpoints.
 * Sensor model: with ``SensingConfig.sensor_noise`` every integrated frame (I^0 included) goes
@@ -43,6 +48,7 @@ from lgas_jax._src.arm.grasp import grasp_candidates, graspable
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.gmm import gmm_mpc
 from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.planning.relocation import Placement, find_placement
 from lgas_jax._src.planning.removal import candidates, frame_objects, select_object
 from lgas_jax._src.planning.scorers import Scorer, make_score_fn
 from lgas_jax._src.sensing.noise import apply_sensor_noise, frame_noise_key
@@ -65,6 +71,12 @@ class EpisodeRecord:
     step_grasp (S, 2, 7): joint angles (pre-grasp, grasp) of the object removed before step s
     (zeros where none); grasp_skipped (K,): objects the policy would have taken at some
     decision but the arm could not grasp then (arm.grasp; all False with cfg.grasp None);
+    step_place (S, 3): where the object removed before step s was put on the board
+    (relocation "shelf"; its old centre with "staging"; zeros where none), its orientation kept;
+    step_place_q (S, 2, 7): the pre-place and place joint angles of that move (zeros without an
+    arm or with "staging"); place_tries, place_failed: placement searches run and those that
+    found no spot; place_refused (K,): objects the policy chose at some decision that found no
+    spot (they stayed);
     frame_depth (1 + S, H, W) float32, frame_seg (1 + S, H, W) int32: the images the episode
     integrated (0 = I^0, s + 1 = step s; zeros past n_steps), only with cfg.keep_frames, else
     None.
@@ -85,6 +97,11 @@ class EpisodeRecord:
     success: jax.Array
     step_grasp: jax.Array
     grasp_skipped: jax.Array
+    step_place: jax.Array
+    step_place_q: jax.Array
+    place_tries: jax.Array
+    place_failed: jax.Array
+    place_refused: jax.Array
     frame_depth: jax.Array | None = None
     frame_seg: jax.Array | None = None
 
@@ -99,14 +116,20 @@ def _empty_record(num_views: int, num_steps: int, num_slots: int) -> EpisodeReco
         n_steps=jnp.int32(0), objects_moved=jnp.int32(0), coverage0=jnp.float32(0),
         coverage=jnp.float32(0), success=jnp.bool_(False),
         step_grasp=jnp.zeros((num_steps, 2, 7), jnp.float32),
-        grasp_skipped=jnp.zeros(num_slots, bool))
+        grasp_skipped=jnp.zeros(num_slots, bool),
+        step_place=jnp.zeros((num_steps, 3), jnp.float32),
+        step_place_q=jnp.zeros((num_steps, 2, 7), jnp.float32), place_tries=jnp.int32(0),
+        place_failed=jnp.int32(0), place_refused=jnp.zeros(num_slots, bool))
 
 
 def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None,
-         grasp_q=None) -> EpisodeRecord:
+         grasp_q=None, place=None) -> EpisodeRecord:
     i = rec.n_steps
     if grasp_q is not None:
         rec = rec.replace(step_grasp=rec.step_grasp.at[i].set(grasp_q))
+    if place is not None:
+        rec = rec.replace(step_place=rec.step_place.at[i].set(place.pos),
+                          step_place_q=rec.step_place_q.at[i].set(place.q))
     if rec.frame_depth is not None:  # cfg.keep_frames: image i + 1 is this step's
         rec = rec.replace(frame_depth=rec.frame_depth.at[i + 1].set(frame.depth),
                           frame_seg=rec.frame_seg.at[i + 1].set(frame.seg))
@@ -190,9 +213,10 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         state = integrate(state, overview.depth, v0, cam, zero_free)
     cov0 = coverage(state, roi_mask)
 
-    def look(state, active, view, frame):
-        """observe(v) of Alg. 2: image with the present objects, belief update, coverage."""
-        r = shot(scene.with_active(active), view, frame)
+    def look(state, cur, view, frame):
+        """observe(v) of Alg. 2: image of the scene as it stands now (``cur``: relocated
+        objects where they were put, staged ones inactive), belief update, coverage."""
+        r = shot(cur, view, frame)
         state = integrate(state, r.depth, view, cam, zero_free)
         info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
         return state, coverage(state, roi_mask), info, r
@@ -201,20 +225,50 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
     grasps = (None if cfg.grasp is None else
               grasp_candidates(jax.random.fold_in(key, 0x67726173), scene, cfg.grasp))
 
-    def choose(key, info, active, rec):
-        """Lines 9, 15: the next object among those the arm can grasp now; the others the
-        policy would have taken are marked in rec.grasp_skipped. -> (slot, found, its grasp's
-        joint angles (2, 7), rec)."""
+    def choose(key, info, cur, moved, state, view, rec):
+        """Lines 9, 15: the next object among those the arm can grasp now and (relocation
+        "shelf") can put down somewhere; the others the policy would have taken are marked in
+        rec.grasp_skipped / rec.place_refused. cur: the scene as it stands; moved (K,): objects
+        taken in this phase (not taken again). -> (slot, found, its grasp's joint angles (2, 7),
+        its Placement, rec)."""
+        takeable = cur.active & ~moved
         if grasps is None:
-            slot, found = select_object(key, info, active, policy, cfg.min_block_score,
-                                        cfg.min_visible_points)
-            return slot, found, jnp.zeros((2, 7)), rec
-        can, q = graspable(grasps, scene, active, cfg.grasp)
-        wanted = candidates(info, active, policy, cfg.min_block_score, cfg.min_visible_points)
-        rec = rec.replace(grasp_skipped=rec.grasp_skipped | (wanted & ~can))
-        slot, found = select_object(key, info, active, policy, cfg.min_block_score,
-                                    cfg.min_visible_points, graspable=can)
-        return slot, found, q[jnp.maximum(slot, 0)], rec
+            can, q = None, jnp.zeros((k_slots, 2, 7))
+        else:
+            can, q = graspable(grasps, cur, cur.active, cfg.grasp)
+            wanted = candidates(info, takeable, policy, cfg.min_block_score,
+                                cfg.min_visible_points)
+            rec = rec.replace(grasp_skipped=rec.grasp_skipped | (wanted & ~can))
+
+        def pick(refused):
+            return select_object(key, info, takeable & ~refused, policy, cfg.min_block_score,
+                                 cfg.min_visible_points, graspable=can)
+
+        slot, found = pick(jnp.zeros(k_slots, bool))
+        none = Placement(ok=jnp.bool_(False), pos=cur.obj_pos[jnp.maximum(slot, 0)],
+                         q=jnp.zeros((2, 7)), valid=jnp.int32(0))
+        if cfg.relocation == "staging":
+            return slot, found, q[jnp.maximum(slot, 0)], none, rec
+
+        # no spot for the chosen object: it stays, and the policy takes the next one
+        def p_cond(c):
+            _, found, place, _, _ = c
+            return found & ~place.ok
+
+        def p_body(c):
+            slot, _, _, refused, n = c
+            place = find_placement(jax.random.fold_in(key, n), cur, slot, q[slot], state, view,
+                                   roi_box, cfg.placement, cfg.grasp)
+            refused = refused | ((jnp.arange(k_slots) == slot) & ~place.ok)
+            nxt, nxt_found = pick(refused)
+            return (jnp.where(place.ok, slot, nxt), place.ok | nxt_found, place, refused, n + 1)
+
+        slot, found, place, refused, n = jax.lax.while_loop(
+            p_cond, p_body, (slot, found, none, jnp.zeros(k_slots, bool), jnp.int32(0)))
+        rec = rec.replace(place_tries=rec.place_tries + n,
+                          place_failed=rec.place_failed + refused.sum(),
+                          place_refused=rec.place_refused | refused)
+        return slot, found, q[jnp.maximum(slot, 0)], place, rec
 
     def view_cond(c):
         _, _, cov, rec = c
@@ -236,22 +290,33 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         # copy of the renderer and the frame summary: pass i = 0 observes v with every object
         # in place, pass i >= 1 first takes out the object chosen after pass i - 1.
         def rm_cond(d):
-            _, cov, _, _, _, found, i, _ = d
+            _, cov, _, _, _, _, _, found, i, _ = d
             return (i == 0) | ((cov < cfg.c_max) & found & (i <= r_max))  # line 10
 
         def rm_body(d):
-            state, _, active, slot, gq, _, i, rec = d
+            state, _, cur, moved, slot, gq, place, _, i, rec = d
             removed = jnp.where(i > 0, slot, -1)
-            # lines 12-13: pop, carry to the staging area
-            active = jnp.where(i > 0, active.at[slot].set(False), active)
-            state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # lines 8, 14
-            rec = _log(rec, vi, removed, cov, active, r, jnp.where(i > 0, gq, 0.0))
-            slot, found, gq, rec = choose(jax.random.fold_in(k_rm, i), info, active, rec)
-            return state, cov, active, slot, gq, found, i + 1, rec
+            # lines 12-13: pop, relocate (on the board, or out to the staging area)
+            take = i > 0
+            if cfg.relocation == "staging":
+                cur = cur.replace(active=jnp.where(take, cur.active.at[slot].set(False),
+                                                   cur.active))
+            else:
+                cur = cur.replace(obj_pos=jnp.where(take, cur.obj_pos.at[slot].set(place.pos),
+                                                    cur.obj_pos))
+            moved = jnp.where(take, moved.at[slot].set(True), moved)
+            state, cov, info, r = look(state, cur, view, rec.n_steps + 1)  # lines 8, 14
+            rec = _log(rec, vi, removed, cov, cur.active, r, jnp.where(take, gq, 0.0),
+                       jax.tree_util.tree_map(lambda x: jnp.where(take, x, 0), place))
+            slot, found, gq, place, rec = choose(jax.random.fold_in(k_rm, i), info, cur, moved,
+                                                 state, view, rec)
+            return state, cov, cur, moved, slot, gq, place, found, i + 1, rec
 
-        state, cov, _, _, _, _, passes, rec = jax.lax.while_loop(
-            rm_cond, rm_body, (state, cov, scene.active, jnp.int32(0), jnp.zeros((2, 7)),
-                               jnp.bool_(False), jnp.int32(0), rec))
+        none = Placement(ok=jnp.bool_(False), pos=jnp.zeros(3), q=jnp.zeros((2, 7)),
+                         valid=jnp.int32(0))
+        state, cov, _, _, _, _, _, _, passes, rec = jax.lax.while_loop(
+            rm_cond, rm_body, (state, cov, scene, jnp.zeros(k_slots, bool), jnp.int32(0),
+                               jnp.zeros((2, 7)), none, jnp.bool_(False), jnp.int32(0), rec))
         n_rm = passes - 1
         # line 17: restoration -- the next iteration plans and looks with scene.active again
         rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,

@@ -169,7 +169,7 @@ def run(args) -> int:
     for s in range(int(rec.n_steps)):
         vi, removed = int(res.step_view[s]), int(res.removed[s])
         view = np.asarray(res.views[vi])
-        img = np.asarray(render(scene.with_active(rec.step_active[s]), view, cfg.cam).rgb)
+        img = np.asarray(render(res.scene_at(s), view, cfg.cam).rgb)
         name = f"images/I{s + 1:02d}.png"
         plots.save_image(os.path.join(out, name), img)
         images.append(img), views.append(view)

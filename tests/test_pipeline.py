@@ -91,8 +91,8 @@ def test_registry_and_bad_inputs(tasks, nets):
             SensingConfig(**bad)
 
 
-def _seg(scene, active, view):
-    return np.asarray(render(scene.with_active(active), view, CFG.cam).seg)
+def _seg(scene, view):
+    return np.asarray(render(scene, view, CFG.cam).seg)
 
 
 def test_episode_invariants_every_method(tasks, episodes):
@@ -116,16 +116,20 @@ def test_episode_invariants_every_method(tasks, episodes):
             assert all(len(v) <= r_max for v in res.removed_per_view)
             assert np.all(rec.step_view[n:] == -1) and np.all(np.diff(res.step_view) >= 0)
             for s in range(n):
-                act, view = rec.step_active[s], rec.views[rec.step_view[s]]
+                now, view = res.scene_at(s), rec.views[rec.step_view[s]]
                 k = int(rec.step_removed[s])
                 if k < 0:  # a new viewpoint: every removed object has been restored
-                    assert np.array_equal(act, active0), (name, s)
+                    assert np.array_equal(rec.step_active[s], active0), (name, s)
+                    np.testing.assert_array_equal(now.obj_pos, sc.obj_pos)
                     continue
-                prev = rec.step_active[s - 1]
+                prev = res.scene_at(s - 1)
                 assert rec.step_view[s - 1] == rec.step_view[s]  # same viewpoint
-                assert prev[k] and not act[k]  # an object that was there, now gone
-                assert np.array_equal(act, prev & (np.arange(len(act)) != k))
-                assert (_seg(sc, prev, view) == k).any(), (name, s, k)  # visible before
+                # only object k changed: relocated on the board (the default), still present
+                changed = np.flatnonzero(np.any(np.asarray(now.obj_pos != prev.obj_pos), -1)
+                                         | np.asarray(now.active != prev.active))
+                assert changed.tolist() == [k], (name, s, k, changed)
+                assert bool(prev.active[k]) and bool(now.active[k])
+                assert (_seg(prev, view) == k).any(), (name, s, k)  # visible before
             saw_removal += res.objects_moved > 0
             saw_views += res.unique_viewpoints > 1
     assert saw_removal and saw_views  # the test exercised both loops
@@ -143,7 +147,7 @@ def test_images_and_record_agree(tasks, episodes):
         _, state = lg.observe(sc, state, res.v0, CFG.cam)
     assert float(lg.coverage(state, res.roi.mask)) == pytest.approx(res.coverage0, abs=1e-6)
     for s in range(n):
-        scene_s = sc.with_active(res.record.step_active[s])
+        scene_s = res.scene_at(s)
         view = res.views[res.step_view[s]]
         r, state = lg.observe(scene_s, state, view, CFG.cam)
         np.testing.assert_array_equal(res.images[s + 1], np.asarray(r.rgb))

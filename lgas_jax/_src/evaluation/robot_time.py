@@ -8,10 +8,11 @@ cautious speed in a confined shelf (values below, in ``ROBOT``):
   stop, settling before the shot) + straight-line camera travel / ``move_speed``;
 * every image (each new viewpoint and each re-observation after a removal): ``capture_s``;
 * each removal: ``pick_place_s`` -- from the viewpoint to the object, grasp, lift, carry it to
-  the staging area outside the ROI, release, and return the camera to the same viewpoint
-  (Alg. 2 line 14 observes again from v^{t-1});
+  its spot on the board outside the ROI (or the staging area, ``SensingConfig.relocation``),
+  release, and return the camera to the same viewpoint (Alg. 2 line 14 observes again from
+  v^{t-1});
 * each restore at the end of a removal phase (Alg. 2 line 17): ``restore_s`` -- fetch the object
-  from the staging area and put it back where it stood.
+  from where it was put and put it back where it stood.
 
 Failed episodes are charged for what they did. Host-side NumPy on one episode's record.
 """

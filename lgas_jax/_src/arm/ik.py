@@ -6,8 +6,9 @@ error (3), the optical axis minus the wanted direction (3; the difference, not a
 product, so the reversed axis is no solution), and a small-weight roll term that pulls the
 camera's x axis level (the roll-free look-at the renderer images; the pull never blocks a
 solution, ``ok`` ignores roll). The step is dq = J^T (J J^T + mu I)^-1 (-e), a 7x7 Cholesky
-solve written out over the batch, joints clipped into their limits after each step. Restarts: a few forward-looking postures
-(``SEEDS``) and random ones; the best collision-free solution within tolerance wins.
+solve written out over the batch, joints clipped into their limits after each step.
+Restarts: a few forward-looking postures (``SEEDS``) and random ones; the best collision-free
+solution within tolerance wins.
 """
 
 from __future__ import annotations
@@ -29,12 +30,15 @@ _DAMPING = 1e-4
 
 # Forward-looking postures, restarts begin here: view_ik solutions for a level camera at
 # (0.35, 0, 0.75), one at (0.35, 0, 0.9) looking 45 degrees down, and cameras at (0.4, +-0.3,
-# 0.8) looking down into a shelf toward (1.2, +-0.1, 0.4)
+# 0.8) looking down into a shelf toward (1.2, +-0.1, 0.4), and two for a low camera near the
+# base (0.25, 0, 0.53) looking 10 degrees down (a near shelf's overview, hard from the others)
 SEEDS = np.asarray([
     (0.0, -0.912, 0.0, -2.656, 0.0, 3.314, 0.785),
     (0.0, -0.689, 0.0, -1.676, 0.0, 1.772, 0.785),
     (-0.429, -0.713, 0.807, -1.860, -0.211, 2.249, 1.578),
     (0.547, -0.801, -0.840, -1.864, 0.044, 2.263, 0.100),
+    (0.065, -1.148, 0.065, -2.552, 2.843, 3.432, 1.140),
+    (0.011, -1.412, -0.087, -3.065, -0.268, 3.118, -2.174),
 ], np.float32)
 
 
@@ -131,8 +135,10 @@ def seeds(key, n: int, restarts: int):
     return jnp.concatenate([jnp.broadcast_to(jnp.asarray(fixed), (n,) + fixed.shape), rnd], 1)
 
 
-def view_ik_unchecked(key, views, scene, state=None, cfg: IKConfig | None = None):
-    """``view_ik`` without input checks, for use inside jit."""
+def view_ik_unchecked(key, views, scene, state=None, cfg: IKConfig | None = None,
+                      objects: bool = True):
+    """``view_ik`` without input checks, for use inside jit; objects=False: collision with the
+    shelf boards and the arm itself only (the shelf as if empty)."""
     cfg = IKConfig() if cfg is None else cfg
     restarts, tol_pos, tol_deg = cfg.restarts, cfg.tol_pos, cfg.tol_deg
     views = jnp.asarray(views, jnp.float32)
@@ -140,7 +146,7 @@ def view_ik_unchecked(key, views, scene, state=None, cfg: IKConfig | None = None
     q0 = seeds(key, n, restarts).reshape(n * restarts, am.NUM_JOINTS)
     rep = jnp.repeat(views, restarts, axis=0)
     q, err_p, err_a = solve_views(q0, rep, cfg.iterations)
-    hit = col.collision_unchecked(q, scene, state, cfg.probe_spacing)
+    hit = col.collision_unchecked(q, scene, state, cfg.probe_spacing, objects)
     good = (err_p <= tol_pos) & (err_a <= math.radians(tol_deg)) & ~hit
     cost = jnp.where(good, err_p + 0.1 * err_a, jnp.inf).reshape(n, restarts)
     # fall back to the most accurate (even if infeasible) when no restart succeeds

@@ -14,7 +14,7 @@ import numpy as np
 
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, episode_robot_seconds
 from lgas_jax._src.scene.scene import Scene
 
 if TYPE_CHECKING:  # episode.py builds results from its records: it imports this module
@@ -23,7 +23,7 @@ if TYPE_CHECKING:  # episode.py builds results from its records: it imports this
 
 @dataclass
 class EpisodeResult:
-    """One episode as the user sees it (DESIGN §2). Steps as in EpisodeRecord, n = n_steps.
+    """One episode as the user sees it (docs/DESIGN.md, "Data flow"). Steps as in EpisodeRecord, n = n_steps.
 
     success: coverage >= c_max within max_views viewpoints; objects_moved: removals (each also
     restored); unique_viewpoints: planned viewpoints (v0 excluded); coverage0: after v0;
@@ -32,10 +32,15 @@ class EpisodeResult:
     is a new viewpoint); removed_per_view: slots removed at each viewpoint, in order;
     images: [I^0, I^1, ..., I^n] rgb (H, W, 3) uint8, or [] when not rendered;
     planning_seconds: wall time of the jitted core (compile excluded, in compile_seconds, 0 when
-    cached); parse_seconds: prompt parsing and grounding; robot_seconds: modelled (robot_time.py),
-    robot_breakdown: its parts; roi: the Roi; command: the parsed Command (None if an Roi was
-    given); record: the raw EpisodeRecord (NumPy); scene: the Scene the episode ran on (as
-    given, every object in place; ``scene_at`` needs it).
+    cached); parse_seconds: prompt parsing and grounding; robot_seconds: the episode's arm
+    motions planned with RRT-Connect and timed under the joint limits, plus constants for the
+    gripper and the captures (robot_time.py); robot_breakdown: its parts, "failed" (motions that
+    could not be planned, each in "plans" with why); grasp_skipped: objects the removal policy
+    would have taken but the arm could not grasp then; roi: the Roi; command: the parsed
+    Command (None if an Roi was given); record: the raw EpisodeRecord (NumPy);
+    no_reachable_view: planned viewpoints for which the search found no view the arm can take
+    (the camera went back to v0; ``note`` then says so); scene: the Scene the episode ran on
+    (as given, every object in place; ``scene_at`` needs it).
     """
 
     method: str
@@ -56,10 +61,23 @@ class EpisodeResult:
     parse_seconds: float
     robot_seconds: float
     robot_breakdown: dict
+    grasp_skipped: int = 0
     roi: object = None
     command: object = None
     record: EpisodeRecord | None = None
     images: list = field(default_factory=list)
+    no_reachable_view: int = 0
+
+    @property
+    def note(self) -> str:
+        """Why the episode ended without success when the arm is the reason, else ''."""
+        if self.success or self.no_reachable_view == 0:
+            return ""
+        if self.no_reachable_view == self.unique_viewpoints:
+            return ("no feasible viewpoint (with the arm: one it can reach, collision-free on what "
+                    "it has seen) was found for this ROI; the camera stayed at the overview")
+        return (f"{self.no_reachable_view} of {self.unique_viewpoints} planned viewpoints found no "
+                "feasible view (one the arm can reach); the camera went back to the overview")
     scene: Scene | None = None
 
     def scene_at(self, s: int) -> Scene:
@@ -108,20 +126,20 @@ class EpisodeResult:
 
     @property
     def total_seconds(self) -> float:
-        """Prompt parsing + planning (wall) + modelled robot time."""
+        """Prompt parsing + planning (wall) + robot time (planned arm motions)."""
         return self.parse_seconds + self.planning_seconds + self.robot_seconds
 
 
 def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
-                       robot: RobotTimeModel = ROBOT, **extra) -> EpisodeResult:
-    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy); extra:
-    timings and the other optional fields (scene=, roi=, command=)."""
+                       robot: RobotTimeModel = ROBOT, *, scene: Scene, **extra) -> EpisodeResult:
+    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy); ``scene``
+    is the episode's scene (its arm motions are planned for the robot time)."""
     rec = jax.tree_util.tree_map(np.asarray, rec)
     nv, ns = int(rec.n_views), int(rec.n_steps)
-    views, removals = rec.views[:nv], rec.removals[:nv]
+    views = rec.views[:nv]
     step_view, removed = rec.step_view[:ns], rec.step_removed[:ns]
     per_view = [[int(s) for s in removed[(step_view == i) & (removed >= 0)]] for i in range(nv)]
-    rt = robot_seconds(v0, views, removals, robot)
+    rt = episode_robot_seconds(scene, rec, v0, robot)
     return EpisodeResult(
         method=method, prompt=prompt, success=bool(rec.success),
         objects_moved=int(rec.objects_moved), unique_viewpoints=nv,
@@ -131,7 +149,8 @@ def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
         planning_seconds=float(extra.pop("planning_seconds", 0.0)),
         compile_seconds=float(extra.pop("compile_seconds", 0.0)),
         parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
-        robot_breakdown=rt, record=rec, **extra)
+        robot_breakdown=rt, grasp_skipped=int(np.asarray(rec.grasp_skipped).sum()), record=rec,
+        no_reachable_view=int(np.sum(~np.isfinite(rec.plan_score[:nv]))), scene=scene, **extra)
 
 
 def episode_shots(scene: Scene, result: EpisodeResult) -> list:

@@ -22,6 +22,7 @@ import numpy as np
 from flax import struct
 
 from lgas_jax._src.geometry.camera import CameraConfig
+from lgas_jax._src.runtime.checks import check_int, check_number
 
 # (a, d, alpha) of joints 1..7 and of the flange, modified DH, metres / radians
 DH = (
@@ -95,14 +96,10 @@ class IKConfig:
     probe_spacing: float = struct.field(pytree_node=False, default=0.03)
 
     def __post_init__(self):
-        for name, lo, hi in (("restarts", 1, 1024), ("iterations", 1, 10_000)):
-            v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or not lo <= v <= hi:
-                raise ValueError(f"IKConfig.{name} must be an integer in [{lo}, {hi}], got {v!r}")
+        check_int("IKConfig", "restarts", self.restarts, 1, 1024)
+        check_int("IKConfig", "iterations", self.iterations, 1, 10_000)
         for name in ("tol_pos", "tol_deg", "probe_spacing"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"IKConfig.{name} must be positive, got {v!r}")
+            check_number("IKConfig", name, getattr(self, name), 0.0, lo_open=True)
 
 
 def self_pairs():
@@ -157,12 +154,19 @@ def arm_body_xml(cam: CameraConfig | None = None, indent: str = "    ") -> list[
     lines += [f'{pad}<body name="{BODY_NAMES[8]}" pos="0 0 {FLANGE_D:.9g}" '
               f'quat="{_f((c, 0.0, 0.0, s))}" gravcomp="1">']
     lines += [f"{pad}  {g}" for g in geoms[8]]
+    # the same frame as a site in the OpenCV convention (z forward), for IK libraries (mink)
     lines += [f'{pad}  <camera name="{CAMERA_NAME}" pos="{_f(CAMERA_POS)}" '
               f'xyaxes="{_f(xyaxes)}" fovy="{fovy:.9g}"/>',
+              f'{pad}  <site name="{CAMERA_NAME}_opencv" pos="{_f(CAMERA_POS)}" '
+              f'xyaxes="{_f(np.concatenate([rot[:, 0], rot[:, 1]]))}" size="0.005"/>',
               f"{pad}</body>"]
     for i in range(NUM_JOINTS, -1, -1):
         lines.append(f"{indent + '  ' * i}</body>")
     return lines
+
+
+# joint ranges are in radians; MuJoCo's compiler reads angles as degrees unless told
+COMPILER_XML = '  <compiler angle="radian" autolimits="true"/>'
 
 
 def arm_default_xml() -> list[str]:
@@ -187,7 +191,7 @@ def arm_contact_xml() -> list[str]:
 
 def arm_mjcf(cam: CameraConfig | None = None) -> str:
     """MJCF text of the arm alone (no scene), base at the world origin."""
-    return "\n".join(['<mujoco model="lgas_panda">',
+    return "\n".join(['<mujoco model="lgas_panda">', COMPILER_XML,
                       '  <asset><material name="default_mat" rgba="1 1 1 1"/></asset>',
                       '  <default>', *arm_default_xml(), '  </default>',
                       '  <worldbody>', *arm_body_xml(cam), '  </worldbody>',

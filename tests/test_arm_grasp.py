@@ -200,8 +200,8 @@ def test_episode_removes_only_graspable_objects():
         if slot < 0:
             continue
         removed += 1
-        before = rec.step_active[s - 1]
-        can, q = (np.asarray(a) for a in graspable(grasps, scene, jnp.asarray(before)))
+        before = res.scene_at(s - 1)  # relocated objects where they were put
+        can, q = (np.asarray(a) for a in graspable(grasps, before, before.active))
         assert can[slot]
         np.testing.assert_allclose(rec.step_grasp[s], q[slot], atol=1e-5)
     assert removed == res.objects_moved

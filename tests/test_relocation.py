@@ -167,13 +167,15 @@ def test_reachable_placements_have_a_contact_free_place_pose(relocations):
 
 def test_no_free_space_means_no_placement(relocations):
     """Clear the belief to unknown: no spot is observed free, so none is valid."""
-    sc, state, view, roi = relocations[0][:4]
+    i = next(i for i, r in enumerate(relocations) if r[-1].ok.any())
+    sc, state, view, roi = relocations[i][:4]
+    k = int(np.flatnonzero(relocations[i][-1].ok)[0])  # an object with a spot
+    key = jax.random.fold_in(jax.random.PRNGKey(i), k)  # the fixture's candidates
     unknown = state.replace(labels=jnp.where(state.labels == FREE, 0, state.labels
                                              ).astype(jnp.int8))
-    k = int(np.flatnonzero(np.asarray(sc.active))[0])
-    _, valid, _, _ = spot_tests(jax.random.PRNGKey(0), sc, k, unknown, roi.box, PlacementConfig())
+    _, valid, _, _ = spot_tests(key, sc, k, unknown, roi.box, PlacementConfig())
     assert not bool(valid.any())
-    _, valid, _, _ = spot_tests(jax.random.PRNGKey(0), sc, k, state, roi.box, PlacementConfig())
+    _, valid, _, _ = spot_tests(key, sc, k, state, roi.box, PlacementConfig())
     assert bool(valid.any())
 
 

@@ -180,9 +180,12 @@ def test_no_free_space_means_no_placement(relocations):
 
 
 @pytest.fixture(scope="module")
-def episodes(scenes):
-    """Five seeded episodes of the Random method with relocation on the shelf (the default)."""
+def episodes():
+    """Five seeded episodes of the Random method with relocation on the shelf (the default), on
+    scenes of 6-10 objects (with the paper's 10-20 and this small grid, few objects can be
+    grasped and placed: so they would rarely exercise a relocation)."""
     assert CFG.relocation == "shelf"
+    scenes = lg.sample_scenes(jax.random.PRNGKey(5), lg.SceneConfig(num_objects=(6, 10)), n=5)
     out = []
     for i in range(5):
         sc = scenes[i]

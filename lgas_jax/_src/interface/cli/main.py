@@ -29,7 +29,7 @@ COMMANDS = ("demo", "render", "generate", "train", "evaluate", "sense")
 
 _EPILOG = ("examples:\n"
            "  lgas demo                                  the embedded scene, default prompt\n"
-           '  lgas demo "show me left of the grey box"   your own prompt\n'
+           '  lgas demo "show me left of the black mug"  your own prompt\n'
            "  lgas demo --scene-seed 7                   a random scene, generated prompt\n"
            "  lgas render --out out/render               just the overview image I0\n"
            "  lgas generate --samples 10000 --out data   training data (resumable)\n"

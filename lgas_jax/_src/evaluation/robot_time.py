@@ -18,10 +18,11 @@ Failed episodes are charged for what they did. Host-side NumPy on one episode's 
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from flax import struct
+
+from lgas_jax._src.runtime.checks import check_number
 
 
 @struct.dataclass
@@ -35,13 +36,10 @@ class RobotTimeModel:
     restore_s: float = struct.field(pytree_node=False, default=10.0)
 
     def __post_init__(self):
-        for name in ("move_fixed_s", "move_speed", "capture_s", "pick_place_s", "restore_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"RobotTimeModel.{name} must be finite and >= 0, got {v!r}")
-        if self.move_speed <= 0:
-            raise ValueError(f"RobotTimeModel.move_speed must be positive, got "
-                             f"{self.move_speed!r}")
+        for name in ("move_fixed_s", "capture_s", "pick_place_s", "restore_s"):
+            check_number("RobotTimeModel", name, getattr(self, name), 0, unit="s")
+        check_number("RobotTimeModel", "move_speed", self.move_speed, 0, lo_open=True,
+                     unit="m/s")
 
     def to_dict(self) -> dict:
         return dict(move_fixed_s=self.move_fixed_s, move_speed=self.move_speed,

@@ -25,6 +25,7 @@ from flax import struct
 from tqdm.auto import tqdm
 
 from lgas_jax._src.runtime import distributed, fileio
+from lgas_jax._src.runtime.checks import check_choice, check_int, check_number
 from lgas_jax._src.data import samples as samples_lib
 from lgas_jax._src.models.checkpoint import (CheckpointError, read_checkpoint, read_meta,
                                       restore_into, save_checkpoint, variables_template)
@@ -50,20 +51,12 @@ class TrainConfig:
     weight_decay: float = struct.field(pytree_node=False, default=0.0)
 
     def __post_init__(self):
-        if not (isinstance(self.lr, (int, float)) and math.isfinite(self.lr) and self.lr > 0):
-            raise ValueError(f"TrainConfig.lr must be positive, got {self.lr!r}")
+        check_number("TrainConfig", "lr", self.lr, 0, lo_open=True)
         for name in ("batch", "epochs", "patience"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"TrainConfig.{name} must be a positive integer, got {v!r}")
-        if self.schedule not in ("constant", "cosine"):
-            raise ValueError(f"TrainConfig.schedule must be 'constant' or 'cosine', got "
-                             f"{self.schedule!r}")
-        if not (isinstance(self.weight_decay, (int, float)) and 0 <= self.weight_decay < 1):
-            raise ValueError(f"TrainConfig.weight_decay must be in [0, 1), got "
-                             f"{self.weight_decay!r}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"TrainConfig.seed must be a non-negative integer, got {self.seed!r}")
+            check_int("TrainConfig", name, getattr(self, name), 1)
+        check_choice("TrainConfig", "schedule", self.schedule, ("constant", "cosine"))
+        check_number("TrainConfig", "weight_decay", self.weight_decay, 0, 1, hi_open=True)
+        check_int("TrainConfig", "seed", self.seed, 0)
 
     def resume_key(self) -> dict:
         """Settings a resumed run must share with the original (epochs may grow)."""

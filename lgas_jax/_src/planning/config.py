@@ -6,12 +6,10 @@ changing any field recompiles the episode.
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 from flax import struct
 
 from lgas_jax._src.geometry.camera import CameraConfig
+from lgas_jax._src.runtime.checks import check_int, check_number, check_type
 from lgas_jax._src.planning.gmm import MPCConfig
 from lgas_jax._src.models.predict import check_trunk_dtype
 from lgas_jax._src.sensing.noise import SensorNoise
@@ -25,10 +23,6 @@ CHEAP_MPC = MPCConfig(num_uniform=96, num_components=7, iterations=2, num_sample
                       num_elites=16)
 IG_CAMERA = CameraConfig(width=32, height=18)
 ORACLE_CAMERA = CameraConfig(width=64, height=36)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
 @struct.dataclass
@@ -107,45 +101,26 @@ class SensingConfig:
     trunk_dtype: str = struct.field(pytree_node=False, default="float32")
 
     def __post_init__(self):
-        if not (isinstance(self.c_max, (int, float)) and 0.0 < self.c_max <= 1.0):
-            raise ValueError(f"SensingConfig.c_max must be in (0, 1], got {self.c_max!r}")
-        if not _is_int(self.max_views) or not 1 <= self.max_views <= 64:
-            raise ValueError(f"SensingConfig.max_views must be an integer in [1, 64], got "
-                             f"{self.max_views!r}")
-        r = self.max_removals_per_view
-        if r is not None and (not _is_int(r) or not 0 <= r <= 256):
-            raise ValueError(f"SensingConfig.max_removals_per_view must be None or an integer in "
-                             f"[0, 256], got {r!r}")
+        own = "SensingConfig"
+        check_number(own, "c_max", self.c_max, 0.0, 1.0, lo_open=True)
+        check_int(own, "max_views", self.max_views, 1, 64)
+        if self.max_removals_per_view is not None:
+            check_int(own, "max_removals_per_view", self.max_removals_per_view, 0, 256)
         for name, hi in (("revisit_radius", 1.0), ("revisit_angle_deg", 180.0),
                          ("min_removal_gain", 1.0), ("near_view_radius", 2.0),
                          ("near_view_angle_deg", 180.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= hi):
-                raise ValueError(f"SensingConfig.{name} must be in [0, {hi}], got {v!r}")
-        if not (isinstance(self.min_block_score, (int, float))
-                and math.isfinite(self.min_block_score) and self.min_block_score >= 0):
-            raise ValueError(f"SensingConfig.min_block_score must be finite and >= 0, got "
-                             f"{self.min_block_score!r}")
-        if not _is_int(self.min_visible_points) or self.min_visible_points < 1:
-            raise ValueError(f"SensingConfig.min_visible_points must be a positive integer, got "
-                             f"{self.min_visible_points!r}")
+            check_number(own, name, getattr(self, name), 0, hi)
+        check_number(own, "min_block_score", self.min_block_score, 0)
+        check_int(own, "min_visible_points", self.min_visible_points, 1)
         for name in ("integrate_overview", "keep_frames"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"SensingConfig.{name} must be a bool, got "
-                                 f"{getattr(self, name)!r}")
+            check_type(own, name, getattr(self, name), bool)
         for name, typ in (("grid", GridConfig), ("cam", CameraConfig), ("views", ViewConfig),
                           ("mpc", MPCConfig), ("cheap_mpc", MPCConfig), ("ig_cam", CameraConfig),
                           ("oracle_cam", CameraConfig)):
-            if not isinstance(getattr(self, name), typ):
-                raise ValueError(f"SensingConfig.{name} must be a {typ.__name__}, got "
-                                 f"{type(getattr(self, name)).__name__}")
-        if self.sensor_noise is not None and not isinstance(self.sensor_noise, SensorNoise):
-            raise ValueError(f"SensingConfig.sensor_noise must be None or a SensorNoise, got "
-                             f"{type(self.sensor_noise).__name__}")
+            check_type(own, name, getattr(self, name), typ)
+        check_type(own, "sensor_noise", self.sensor_noise, SensorNoise, optional=True)
         check_trunk_dtype(self.trunk_dtype, "SensingConfig.trunk_dtype")
-        if not (isinstance(self.ig_step, (int, float)) and 0.05 <= self.ig_step <= 1.0):
-            raise ValueError(f"SensingConfig.ig_step must be in [0.05, 1] voxels, got "
-                             f"{self.ig_step!r}")
+        check_number(own, "ig_step", self.ig_step, 0.05, 1.0, unit="voxels")
 
     def removals_per_view(self, num_slots: int) -> int:
         """The removal-phase bound for a scene with ``num_slots`` object slots."""

@@ -8,12 +8,12 @@ voxel of clearance), f inside the interior, p within arm reach, and f not too cl
 from __future__ import annotations
 
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src.runtime.checks import check_number, is_number
 from lgas_jax._src.sensing.voxels import FREE, VoxelState
 
 
@@ -35,10 +35,8 @@ class ViewConfig:
 
     def __post_init__(self):
         for name in ("reach", "standoff", "min_range", "overview_distance"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"ViewConfig.{name} must be a positive length, got {v!r}")
-        if len(self.reach_origin) != 3 or not all(math.isfinite(v) for v in self.reach_origin):
+            check_number("ViewConfig", name, getattr(self, name), 0, lo_open=True, unit="m")
+        if len(self.reach_origin) != 3 or not all(is_number(v) for v in self.reach_origin):
             raise ValueError(f"ViewConfig.reach_origin must be 3 finite numbers, got "
                              f"{self.reach_origin!r}")
 

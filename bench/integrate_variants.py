@@ -22,45 +22,12 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from lgas_jax._src.sensing.integrate_gpu import (centre, params_row,  # noqa: F401 (the study's
+                                                 round_even_asm, round_half_even)  # shared pieces)
 from lgas_jax._src.sensing.labels import FREE, OCCUPIED, OUTSIDE, UNKNOWN
 
 BLOCK, RUN, WARPS = 128, 25, 1  # (y, z) positions, x run, warps a program: fewest SASS a voxel
 GROUP = 1  # x steps whose loads go out together (runs_kernel)
-
-
-def round_half_even(x):
-    """jnp.round (half to even), which Pallas Triton does not lower; x - floor(x) is exact."""
-    fl = jnp.floor(x)
-    frac = x - fl
-    odd = (fl - 2.0 * jnp.floor(fl * 0.5)) == 1.0
-    return fl + jnp.where((frac > 0.5) | ((frac == 0.5) & odd), 1.0, 0.0)
-
-
-def round_even_asm(x):
-    """jnp.round (half to even) in one PTX instruction (``cvt.rni``) instead of the ~10 of
-    ``round_half_even``; GPU only (interpret mode cannot run PTX)."""
-    from jax.experimental.pallas import triton as plgpu
-
-    return plgpu.elementwise_inline_asm(
-        "cvt.rni.f32.f32 $0, $1;", args=[x], constraints="=r,r", pack=1,
-        result_shape_dtypes=[jax.ShapeDtypeStruct(x.shape, x.dtype)])[0]
-
-
-def params_row(rotation, position, origin, intrinsics):
-    """(32,) float32: rotation (9, row-major), camera position (3), grid origin (3),
-    fx, fy, cx, cy, zero pad (Triton wants power-of-2 vectors, so the kernel reads the row as
-    scalars; the intrinsics travel here so that they may be traced values)."""
-    return jnp.concatenate([jnp.asarray(rotation, jnp.float32).reshape(9),
-                            jnp.asarray(position, jnp.float32).reshape(3),
-                            jnp.asarray(origin, jnp.float32).reshape(3),
-                            jnp.asarray(intrinsics, jnp.float32).reshape(4),
-                            jnp.zeros((13,), jnp.float32)])
-
-
-def centre(p, axis, i, voxel):
-    """Voxel-centre coordinate minus the camera's along ``axis`` for grid indices ``i`` (int32),
-    from the parameter scalars ``p`` (``params_row``); as ``voxels._axis_centers``."""
-    return p[12 + axis] + (i.astype(jnp.float32) + 0.5) * voxel - p[9 + axis]
 
 
 def project(p, x, y, z, *, intr, hw, masked_gather=False, round_asm=False, lean=False):

@@ -161,8 +161,10 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
         faces = primitive_faces(catalog.BOX, h)
         ax3.add_collection3d(Poly3DCollection([f + c for f in faces], facecolor=(0.7, 0.55, 0.38),
                                               alpha=0.06, edgecolor=(0.55, 0.4, 0.25, 0.25),
-                                              lw=0.3))
-    ax3.add_collection3d(Line3DCollection(box_edges(np.stack([lo, hi])), colors="0.35", lw=0.8))
+                                              lw=0.3), autolim=False)
+    # autolim=False: the limits are set once from the shelf and the views (below)
+    ax3.add_collection3d(Line3DCollection(box_edges(np.stack([lo, hi])), colors="0.35", lw=0.8),
+                         autolim=False)
     ax2.add_patch(Rectangle((lo[1], lo[0]), hi[1] - lo[1], hi[0] - lo[0], fill=False,
                             ec="0.35", lw=1.0, label="shelf interior"))
 
@@ -172,7 +174,8 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
         ec = ROI_COLOR if gone else ("black" if k == anchor else (0, 0, 0, 0.25))
         ax3.add_collection3d(Poly3DCollection(object_faces(scene, k), facecolor=rgb[k],
                                               alpha=0.35 if gone else 0.95, edgecolor=ec,
-                                              lw=1.0 if gone or k == anchor else 0.2))
+                                              lw=1.0 if gone or k == anchor else 0.2),
+                             autolim=False)
         fp = _footprint(scene, k)
         ax2.add_patch(Polygon(fp[:, ::-1], closed=True, fc=rgb[k], alpha=0.45 if gone else 0.9,
                               ec=ec, lw=2.0 if gone or k == anchor else 0.5,
@@ -191,8 +194,9 @@ def scene_figure(scene, roi_box=None, views=None, v0=None, removed=(), anchor=No
         rb = np.asarray(roi_box, np.float64)
         ax3.add_collection3d(Poly3DCollection(
             [f + rb.mean(0) for f in primitive_faces(catalog.BOX, (rb[1] - rb[0]) / 2)],
-            facecolor=ROI_COLOR, alpha=0.05, edgecolor="none"))
-        ax3.add_collection3d(Line3DCollection(box_edges(rb), colors=ROI_COLOR, lw=1.6))
+            facecolor=ROI_COLOR, alpha=0.05, edgecolor="none"), autolim=False)
+        ax3.add_collection3d(Line3DCollection(box_edges(rb), colors=ROI_COLOR, lw=1.6),
+                             autolim=False)
         ax2.add_patch(Rectangle((rb[0, 1], rb[0, 0]), rb[1, 1] - rb[0, 1], rb[1, 0] - rb[0, 0],
                                 fc=(0.84, 0.15, 0.16, 0.10), ec=ROI_COLOR, lw=1.8, ls="--",
                                 zorder=0.5, label="ROI box"))  # under the objects: no tint

@@ -22,8 +22,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from lgas_jax._src.sensing.integrate_gpu import (centre, params_row,  # noqa: F401 (the study's
-                                                 round_even_asm, round_half_even)  # shared pieces)
+from lgas_jax._src.sensing.integrate_gpu import (  # noqa: F401 (the study's shared pieces)
+    centre, launch, params_row, round_even_asm, round_half_even)
 from lgas_jax._src.sensing.labels import FREE, OCCUPIED, OUTSIDE, UNKNOWN
 
 BLOCK, RUN, WARPS = 128, 25, 1  # (y, z) positions, x run, warps a program: fewest SASS a voxel
@@ -157,9 +157,6 @@ def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
     (aliasing the input would make XLA copy an undonated one first). ``round_asm`` is ignored
     in interpret mode (which cannot run PTX); ``static_intrinsics``: fx..cy are Python
     numbers, compiled in as constants."""
-    from jax.experimental import pallas as pl
-    from jax.experimental.pallas import triton as plgpu
-
     nx, ny, nz = state.labels.shape
     intr = (fx, fy, cx, cy)
     params = params_row(rotation, position, state.origin,
@@ -169,10 +166,5 @@ def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
         voxel=state.voxel, hw=depth.shape,
         intrinsics=tuple(map(float, intr)) if static_intrinsics else None,
         masked_gather=masked_gather, lean=lean, round_asm=round_asm and not interpret)
-    out = pl.pallas_call(
-        kernel, grid=(pl.cdiv(ny * nz, block), pl.cdiv(nx, run)),
-        out_shape=jax.ShapeDtypeStruct((nx * ny * nz,), jnp.int8),
-        interpret=interpret,
-        compiler_params=plgpu.CompilerParams(num_warps=num_warps),  # Triton, not Mosaic GPU
-    )(params, jnp.asarray(depth, jnp.float32).reshape(-1), state.labels.reshape(-1))
-    return state.replace(labels=out.reshape(state.labels.shape))
+    return launch(kernel, state, depth, params, block=block, run=run, num_warps=num_warps,
+                  interpret=interpret)

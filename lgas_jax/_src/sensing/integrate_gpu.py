@@ -114,18 +114,27 @@ def integrate_rt_pallas(state, depth, rotation, position, fx, fy, cx, cy, *,
     (X, Y, Z) int8, depth (H, W)); vmap it for batches. The labels go to a fresh buffer
     (aliasing the input would make XLA copy an undonated one first). Interpret mode (CPU)
     rounds with ``round_half_even``, since it cannot run PTX."""
-    from jax.experimental import pallas as pl
-    from jax.experimental.pallas import triton as plgpu
-
     nx, ny, nz = state.labels.shape
     params = params_row(rotation, position, state.origin, jnp.stack((fx, fy, cx, cy)))
     kernel = functools.partial(
         runs_kernel, shape=(nx, ny, nz), block=BLOCK, run=RUN, voxel=state.voxel,
         hw=depth.shape, rnd=round_half_even if interpret else round_even_asm)
+    return launch(kernel, state, depth, params, block=BLOCK, run=RUN, num_warps=WARPS,
+                  interpret=interpret)
+
+
+def launch(kernel, state, depth, params, *, block, run, num_warps, interpret):
+    """Run a run kernel over one scene's grid: programs of ``block`` (y, z) positions times
+    ``run`` x voxels; the labels go to a fresh buffer (aliasing the input would make XLA copy
+    an undonated one first)."""
+    from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as plgpu
+
+    nx, ny, nz = state.labels.shape
     out = pl.pallas_call(
-        kernel, grid=(pl.cdiv(ny * nz, BLOCK), pl.cdiv(nx, RUN)),
+        kernel, grid=(pl.cdiv(ny * nz, block), pl.cdiv(nx, run)),
         out_shape=jax.ShapeDtypeStruct((nx * ny * nz,), jnp.int8),
         interpret=interpret,
-        compiler_params=plgpu.CompilerParams(num_warps=WARPS),  # Triton, not Mosaic GPU
+        compiler_params=plgpu.CompilerParams(num_warps=num_warps),  # Triton, not Mosaic GPU
     )(params, jnp.asarray(depth, jnp.float32).reshape(-1), state.labels.reshape(-1))
     return state.replace(labels=out.reshape(state.labels.shape))

@@ -9,9 +9,16 @@ without them.
 from lgas_jax._src.geometry.camera import CameraConfig, camera_pose, camera_rays, look_at_rotation, project
 from lgas_jax._src.scene.catalog import CATALOG, COLOR_NAMES, Item
 from lgas_jax._src.scene.mjcf import scene_to_mjcf
+from lgas_jax._src.arm.grasp import GraspConfig, GraspSet, grasp_candidates, graspable
+from lgas_jax._src.arm.motion import ArmScene, MotionConfig, MotionPlan, plan_motion
 from lgas_jax._src.sensing.render import Render, render
 from lgas_jax._src.scene.scene import (Scene, SceneConfig, default_scene, make_scene, sample_scene,
                                  sample_scenes)
+from lgas_jax._src.arm.collision import arm_in_collision
+from lgas_jax._src.arm.feasibility import sample_reachable_views, view_feasible
+from lgas_jax._src.arm.ik import view_ik
+from lgas_jax._src.arm.kinematics import arm_forward, link_poses
+from lgas_jax._src.scene.arm_model import IKConfig
 from lgas_jax._src.sensing.views import (ViewConfig, feasible, initial_viewpoint, sample_feasible_views,
                                  search_bounds)
 from lgas_jax._src.sensing.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
@@ -35,6 +42,7 @@ from lgas_jax._src.models.nets import NetConfig, ROIScoreNet, ScoreNet
 from lgas_jax._src.planning.methods import METHODS
 from lgas_jax._src.evaluation.result import EpisodeResult
 from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.planning.relocation import PlacementConfig, find_placement
 from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.interface.plots.episode import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.interface.plots.scene import scene_figure

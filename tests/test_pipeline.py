@@ -15,7 +15,6 @@ from lgas_jax._src.scene.catalog import BOX, CYLINDER, SPHERE
 from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
 from lgas_jax._src.planning.methods import METHODS, get_method
 from lgas_jax._src.planning.removal import POLICIES
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
 from lgas_jax._src.planning.scorers import Scorer, ig_gain
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.runner import run_episode
@@ -30,7 +29,8 @@ CFG = SensingConfig(
     cam=lg.CameraConfig(width=40, height=24),
     mpc=lg.MPCConfig(num_uniform=64, iterations=2, num_samples=32, num_elites=16),
     cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8),
-    ig_cam=lg.CameraConfig(width=16, height=9), oracle_cam=lg.CameraConfig(width=24, height=14))
+    ig_cam=lg.CameraConfig(width=16, height=9), oracle_cam=lg.CameraConfig(width=24, height=14),
+    grasp=None)  # the sensing loop on its own; tests/test_arm_grasp.py runs it with the arm
 TINY = NetConfig(grid_shape=GRID.shape, voxel=GRID.voxel, channels=(4,), latent_channels=2,
                  latent=16, pose_hidden=(16,), head_hidden=(16,))
 
@@ -91,8 +91,8 @@ def test_registry_and_bad_inputs(tasks, nets):
             SensingConfig(**bad)
 
 
-def _seg(scene, active, view):
-    return np.asarray(render(scene.with_active(active), view, CFG.cam).seg)
+def _seg(scene, view):
+    return np.asarray(render(scene, view, CFG.cam).seg)
 
 
 def _futile_repeats(res, cfg) -> list:
@@ -138,16 +138,20 @@ def test_episode_invariants_every_method(tasks, episodes):
             assert not _futile_repeats(res, CFG), name
             assert np.all(rec.step_view[n:] == -1) and np.all(np.diff(res.step_view) >= 0)
             for s in range(n):
-                act, view = rec.step_active[s], rec.views[rec.step_view[s]]
+                now, view = res.scene_at(s), rec.views[rec.step_view[s]]
                 k = int(rec.step_removed[s])
                 if k < 0:  # a new viewpoint: every removed object has been restored
-                    assert np.array_equal(act, active0), (name, s)
+                    assert np.array_equal(rec.step_active[s], active0), (name, s)
+                    np.testing.assert_array_equal(now.obj_pos, sc.obj_pos)
                     continue
-                prev = rec.step_active[s - 1]
+                prev = res.scene_at(s - 1)
                 assert rec.step_view[s - 1] == rec.step_view[s]  # same viewpoint
-                assert prev[k] and not act[k]  # an object that was there, now gone
-                assert np.array_equal(act, prev & (np.arange(len(act)) != k))
-                assert (_seg(sc, prev, view) == k).any(), (name, s, k)  # visible before
+                # only object k changed: relocated on the board (the default), still present
+                changed = np.flatnonzero(np.any(np.asarray(now.obj_pos != prev.obj_pos), -1)
+                                         | np.asarray(now.active != prev.active))
+                assert changed.tolist() == [k], (name, s, k, changed)
+                assert bool(prev.active[k]) and bool(now.active[k])
+                assert (_seg(prev, view) == k).any(), (name, s, k)  # visible before
             saw_removal += res.objects_moved > 0
             saw_views += res.unique_viewpoints > 1
     assert saw_removal and saw_views  # the test exercised both loops
@@ -201,7 +205,7 @@ def test_images_and_record_agree(tasks, episodes):
         _, state = lg.observe(sc, state, res.v0, CFG.cam)
     assert float(lg.coverage(state, res.roi.mask)) == pytest.approx(res.coverage0, abs=1e-6)
     for s in range(n):
-        scene_s = sc.with_active(res.record.step_active[s])
+        scene_s = res.scene_at(s)
         view = res.views[res.step_view[s]]
         r, state = lg.observe(scene_s, state, view, CFG.cam)
         np.testing.assert_array_equal(res.images[s + 1], np.asarray(r.rgb))
@@ -343,20 +347,3 @@ def test_ig_counts_visible_unknown_roi_voxels():
     assert float(ig_gain(toward, state_w, roi, cam)[0]) == 0
     roi_none = np.zeros(shape, bool)
     assert float(ig_gain(toward, state, roi_none, cam)[0]) == 0
-
-
-def test_robot_time_model():
-    v0 = np.zeros(6)
-    views = np.array([[1.0, 0, 0, 2, 0, 0], [1.0, 0.5, 0, 2, 0, 0]])
-    m = RobotTimeModel(move_fixed_s=2.0, move_speed=0.5, capture_s=1.0, pick_place_s=10.0,
-                       restore_s=5.0)
-    t = robot_seconds(v0, views, [2, 0], m)
-    assert t["move"] == pytest.approx(2 * 2.0 + (1.0 + 0.5) / 0.5)
-    assert t["capture"] == pytest.approx(4 * 1.0)
-    assert t["pick_place"] == 20.0 and t["restore"] == 10.0
-    assert t["total"] == pytest.approx(7.0 + 4.0 + 30.0)
-    assert robot_seconds(v0, np.zeros((0, 6)), [], ROBOT)["total"] == 0.0
-    with pytest.raises(ValueError, match="move_speed"):
-        RobotTimeModel(move_speed=0.0)
-    with pytest.raises(ValueError, match="one count per view"):
-        robot_seconds(v0, views, [1])

@@ -27,8 +27,9 @@ from lgas_jax._src.robot.session import SensingSession
 
 GRID = lg.GridConfig(voxel=0.04)
 CAM = lg.CameraConfig(width=80, height=45)
+# staging: the replayed session orders every visible object; relocated ones would stay in view
 CFG = SensingConfig(c_max=0.95, max_views=3, max_removals_per_view=3, min_block_score=0.25,
-                    grid=GRID, cam=CAM,
+                    grid=GRID, cam=CAM, relocation="staging",
                     mpc=lg.MPCConfig(num_uniform=64, iterations=2, num_samples=32,
                                      num_elites=16))
 TINY = NetConfig(grid_shape=GRID.shape, voxel=GRID.voxel, channels=(4,), latent_channels=2,

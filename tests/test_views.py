@@ -21,7 +21,7 @@ def test_overview_is_feasible_and_looks_at_the_centre(scenes):
 
 
 def test_sampled_views_obey_the_rules(scenes):
-    cfg = ViewConfig()
+    cfg = ViewConfig(reach_model="sphere")  # the reach-sphere proxy, kept for comparison
     s = scenes[2]
     state = init_grid(s)
     vs, ok = sample_feasible_views(jax.random.PRNGKey(0), s, state, 256, cfg)

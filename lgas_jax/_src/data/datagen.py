@@ -24,7 +24,8 @@ from lgas_jax._src.geometry.camera import CameraConfig
 from lgas_jax._src.language.roi import roi_box, roi_mask, roi_nonempty
 from lgas_jax._src.data.samples import Samples
 from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
-from lgas_jax._src.sensing.views import ViewConfig, feasible, initial_viewpoint, sample_feasible_views
+from lgas_jax._src.arm.feasibility import sample_reachable_views, view_feasible
+from lgas_jax._src.sensing.views import ViewConfig, initial_viewpoint
 from lgas_jax._src.sensing.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
                                   interior_mask)
 from lgas_jax._src.sensing import render as render_lib
@@ -68,7 +69,8 @@ class SampleConfig:
                     hfov_deg=c.hfov_deg, situations=self.situations,
                     views_per_situation=self.views_per_situation, max_history=self.max_history,
                     max_removed=self.max_removed, roi_focus=self.roi_focus,
-                    num_objects=list(s.num_objects), reach=self.views.reach)
+                    num_objects=list(s.num_objects), reach=self.views.reach,
+                    reach_model=self.views.reach_model)
 
 
 def _observe(scene, state, view, cam):
@@ -77,15 +79,17 @@ def _observe(scene, state, view, cam):
 
 
 def focused_views(key, scene, state, box, n: int, cfg: SampleConfig):
-    """(n, 6) feasible views; with chance roi_focus the look-at point lies in the ROI box."""
+    """(n, 6) views the robot can take (``arm.view_feasible``); with chance roi_focus the
+    look-at point lies in the ROI box."""
     k1, k2, k3 = jax.random.split(key, 3)
-    views, _ = sample_feasible_views(k1, scene, state, n, cfg.views)
+    views, _ = sample_reachable_views(k1, scene, state, n, cfg.views)
     margin = 1e-3
     lo = jnp.maximum(box[0], scene.shelf_lo + margin)
     hi = jnp.minimum(box[1], scene.shelf_hi - margin)
     f = lo + jax.random.uniform(k2, (n, 3)) * (hi - lo)
     alt = views.at[:, 3:].set(f)
-    use = jax.random.bernoulli(k3, cfg.roi_focus, (n,)) & feasible(alt, scene, state, cfg.views)
+    use = (jax.random.bernoulli(k3, cfg.roi_focus, (n,))
+           & view_feasible(jax.random.fold_in(k3, 1), alt, scene, state, cfg.views))
     return jnp.where(use[:, None], alt, views)
 
 

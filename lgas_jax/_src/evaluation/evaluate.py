@@ -225,7 +225,8 @@ def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cf
             one = _take(rec, j) if vmapped else rec
             t = tasks[i]
             res = result_from_record(one, v0s[i], method.name, t.prompt, robot,
-                                     planning_seconds=per, parse_seconds=t.parse_seconds)
+                                     scene=_take(scenes, i), planning_seconds=per,
+                                     parse_seconds=t.parse_seconds)
             out.append(report.episode_row(res, t))
         if record is not None:
             record(a, out[-real:])

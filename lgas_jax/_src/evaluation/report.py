@@ -19,12 +19,13 @@ EPISODE_FIELDS = ("method", "scene", "prompt", "anchor", "direction", "prompt_ok
                   "success", "objects_moved", "distinct_objects_moved", "viewpoints",
                   "coverage0", "final_coverage", "planning_s", "robot_s", "total_s",
                   "robot_move_s", "robot_pick_place_s", "robot_restore_s", "robot_capture_s",
-                  "removed")
+                  "robot_gripper_s", "robot_failed_plans", "grasp_skipped", "removed")
 TABLE_FIELDS = ("method", "episodes", "sr_percent", "objects_moved_mean", "objects_moved_std",
                 "distinct_objects_moved_mean", "distinct_objects_moved_std",
                 "viewpoints_mean", "viewpoints_std", "planning_s_mean", "planning_s_std",
                 "robot_s_mean", "robot_s_std", "total_s_mean", "total_s_std",
-                "final_coverage_mean", "paper_sr_percent", "paper_objects_moved",
+                "final_coverage_mean", "robot_failed_plans", "grasp_skipped_mean",
+                "paper_sr_percent", "paper_objects_moved",
                 "paper_viewpoints", "paper_time_s")
 
 
@@ -42,7 +43,8 @@ def episode_row(res, task) -> dict:
                 planning_s=float(plan), robot_s=float(res.robot_seconds),
                 total_s=float(plan + res.robot_seconds), robot_move_s=rb["move"],
                 robot_pick_place_s=rb["pick_place"], robot_restore_s=rb["restore"],
-                robot_capture_s=rb["capture"],
+                robot_capture_s=rb["capture"], robot_gripper_s=rb["gripper"],
+                robot_failed_plans=int(rb["failed"]), grasp_skipped=int(res.grasp_skipped),
                 removed=" | ".join(" ".join(str(s) for s in v) for v in res.removed_per_view))
 
 
@@ -63,6 +65,8 @@ def summarize(method: str, episodes: list) -> dict:
                       ("total_s", "total_s")):
         row[name + "_mean"], row[name + "_std"] = _ms([e[col] for e in episodes])
     row["final_coverage_mean"] = _ms([e["final_coverage"] for e in episodes])[0]
+    row["robot_failed_plans"] = int(sum(e.get("robot_failed_plans", 0) for e in episodes))
+    row["grasp_skipped_mean"] = _ms([e.get("grasp_skipped", 0) for e in episodes])[0]
     paper = PAPER_TABLE.get(method)
     row.update(paper_sr_percent=paper[0] if paper else None,
                paper_objects_moved=f"{paper[1][0]}±{paper[1][1]}" if paper else None,
@@ -82,16 +86,18 @@ def markdown_table(res) -> str:
              + (f"; UNTRAINED nets: {', '.join(s['untrained_nets'])} (learned rows are not "
                 "meaningful)" if s.get("untrained_nets") else ""), "",
              "| Method | SR (%) | # Obj-moved | # Distinct obj. | # Viewpoints | Planning (s) "
-             "| Robot, modelled (s) | Total (s) | Paper SR (%) | Paper # Obj-moved "
-             "| Paper # Viewpoints | Paper time (s) |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| Robot, planned (s) | Total (s) | Failed motions | Ungraspable skipped "
+             "| Paper SR (%) | Paper # Obj-moved | Paper # Viewpoints | Paper time (s) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res.rows:
         paper = [str(r[k]) if r[k] is not None else "--" for k in
                  ("paper_sr_percent", "paper_objects_moved", "paper_viewpoints", "paper_time_s")]
         lines.append(f"| {r['method']} | {r['sr_percent']:.0f} | {_pm(r, 'objects_moved')} | "
                      f"{_pm(r, 'distinct_objects_moved')} | {_pm(r, 'viewpoints')} | "
                      f"{_pm(r, 'planning_s')} | "
-                     f"{_pm(r, 'robot_s', 1)} | {_pm(r, 'total_s', 1)} | " + " | ".join(paper)
+                     f"{_pm(r, 'robot_s', 1)} | {_pm(r, 'total_s', 1)} | "
+                     f"{r['robot_failed_plans']} | {r['grasp_skipped_mean']:.2f} | "
+                     + " | ".join(paper)
                      + " |")
     lines += ["", f"Prompts whose parse grounded elsewhere (generated ROI used): "
               f"{s['prompt_mismatch']} of {s['n_scenes']}.",
@@ -100,7 +106,11 @@ def markdown_table(res) -> str:
               "different objects removed. Planning = prompt "
               "parsing + the jitted episode, compile excluded"
               + (" (batched: chunk wall time / scenes in the chunk)" if s["timing"] == "batched"
-                 else "") + "; robot time modelled (robot_time.py)."]
+                 else "") + "; robot time: every arm motion planned with RRT-Connect and "
+              "timed under the joint limits, constants for the gripper and the captures "
+              "(robot_time.py). Failed motions: motions that could not be planned (all episodes;"
+              " each adds its straight joint-space time). Ungraspable skipped: objects per "
+              "episode the removal policy would have taken but the arm could not grasp."]
     return "\n".join(lines) + "\n"
 
 

@@ -4,15 +4,17 @@ and the images of every step re-rendered from it. Host-side (NumPy), one scene a
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, episode_robot_seconds
 from lgas_jax._src.scene.scene import Scene
 
 if TYPE_CHECKING:  # episode.py builds results from its records: it imports this module
@@ -32,9 +34,15 @@ class EpisodeResult:
     at each viewpoint, in order; images: [I^0, I^1, ..., I^n] rgb (H, W, 3) uint8, or [] when
     not rendered;
     planning_seconds: wall time of the jitted core (compile excluded, in compile_seconds, 0 when
-    cached); parse_seconds: prompt parsing and grounding; robot_seconds: modelled (robot_time.py),
-    robot_breakdown: its parts; roi: the Roi; command: the parsed Command (None if an Roi was
-    given); record: the raw EpisodeRecord (NumPy).
+    cached); parse_seconds: prompt parsing and grounding; robot_seconds: the episode's arm
+    motions planned with RRT-Connect and timed under the joint limits, plus constants for the
+    gripper and the captures (robot_time.py); robot_breakdown: its parts, "failed" (motions that
+    could not be planned, each in "plans" with why); grasp_skipped: objects the removal policy
+    would have taken but the arm could not grasp then; roi: the Roi; command: the parsed
+    Command (None if an Roi was given); record: the raw EpisodeRecord (NumPy);
+    no_reachable_view: planned viewpoints for which the search found no view the arm can take
+    (the camera went back to v0; ``note`` then says so); scene: the Scene the episode ran on
+    (as given, every object in place; ``scene_at`` needs it).
     """
 
     method: str
@@ -56,26 +64,85 @@ class EpisodeResult:
     parse_seconds: float
     robot_seconds: float
     robot_breakdown: dict
+    grasp_skipped: int = 0
     roi: object = None
     command: object = None
     record: EpisodeRecord | None = None
     images: list = field(default_factory=list)
+    no_reachable_view: int = 0
+
+    @property
+    def note(self) -> str:
+        """Why the episode ended without success when the arm is the reason, else ''."""
+        if self.success or self.no_reachable_view == 0:
+            return ""
+        if self.no_reachable_view == self.unique_viewpoints:
+            return ("no feasible viewpoint (with the arm: one it can reach, collision-free on what "
+                    "it has seen) was found for this ROI; the camera stayed at the overview")
+        return (f"{self.no_reachable_view} of {self.unique_viewpoints} planned viewpoints found no "
+                "feasible view (one the arm can reach); the camera went back to the overview")
+    scene: Scene | None = None
+
+    def scene_at(self, s: int) -> Scene:
+        """The Scene as it stood when step s's image (I^{s+1}; 0 <= s < n_steps) was taken:
+        objects relocated earlier in the same viewpoint's removal phase at the spot they were
+        put (``placements``), staged ones inactive, every other object where it stood. The
+        overview I^0 saw ``scene`` itself."""
+        if self.scene is None or self.record is None:
+            raise ValueError("this EpisodeResult has no scene or record; build it with "
+                             "result_from_record(..., scene=scene) (run_episode does)")
+        n = len(self.removed)
+        if not (isinstance(s, (int, np.integer)) and 0 <= s < n):
+            raise ValueError(f"step must be an integer in [0, {n}), got {s!r}")
+        pos = np.array(self.scene.obj_pos, np.float32)
+        for t in range(s + 1):  # this viewpoint's removals so far (restored at each new one)
+            k = int(self.removed[t])
+            if self.step_view[t] == self.step_view[s] and k >= 0:
+                pos[k] = self.record.step_place[t]
+        return self.scene.replace(obj_pos=jnp.asarray(pos),
+                                  active=jnp.asarray(self.record.step_active[s], bool))
+
+    @property
+    def placements(self) -> list:
+        """One dict per removal step: step (its index), view (viewpoint index), slot, and
+        where the object went -- ``to`` (3,) its new centre on the board (relocation "shelf")
+        or None (staged outside the shelf) -- with ``from`` (3,), where it stood, and ``q``
+        (2, 7), the arm's pre-place and place joint angles (zeros without an arm)."""
+        out, rec = [], self.record
+        if rec is None:
+            return out
+        pos0 = None if self.scene is None else np.asarray(self.scene.obj_pos)
+        for t, k in enumerate(self.removed):
+            if k < 0:
+                continue
+            staged = not bool(rec.step_active[t][k])
+            out.append(dict(step=t, view=int(self.step_view[t]), slot=int(k),
+                            to=None if staged else np.asarray(rec.step_place[t]).copy(),
+                            q=np.asarray(rec.step_place_q[t]).copy(),
+                            **{"from": None if pos0 is None else pos0[k].copy()}))
+        return out
+
+    @property
+    def placement_failures(self) -> int:
+        """Placement searches that found no spot (the object stayed; relocation "shelf")."""
+        return 0 if self.record is None else int(self.record.place_failed)
 
     @property
     def total_seconds(self) -> float:
-        """Prompt parsing + planning (wall) + modelled robot time."""
+        """Prompt parsing + planning (wall) + robot time (planned arm motions)."""
         return self.parse_seconds + self.planning_seconds + self.robot_seconds
 
 
 def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
-                       robot: RobotTimeModel = ROBOT, **extra) -> EpisodeResult:
-    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy)."""
+                       robot: RobotTimeModel = ROBOT, *, scene: Scene, **extra) -> EpisodeResult:
+    """EpisodeResult (without images) from ONE scene's record (arrays or NumPy); ``scene``
+    is the episode's scene (its arm motions are planned for the robot time)."""
     rec = jax.tree_util.tree_map(np.asarray, rec)
     nv, ns = int(rec.n_views), int(rec.n_steps)
-    views, removals = rec.views[:nv], rec.removals[:nv]
+    views = rec.views[:nv]
     step_view, removed = rec.step_view[:ns], rec.step_removed[:ns]
     per_view = [[int(s) for s in removed[(step_view == i) & (removed >= 0)]] for i in range(nv)]
-    rt = robot_seconds(v0, views, removals, robot)
+    rt = episode_robot_seconds(scene, rec, v0, robot)
     return EpisodeResult(
         method=method, prompt=prompt, success=bool(rec.success),
         objects_moved=int(rec.objects_moved),
@@ -86,17 +153,20 @@ def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
         planning_seconds=float(extra.pop("planning_seconds", 0.0)),
         compile_seconds=float(extra.pop("compile_seconds", 0.0)),
         parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
-        robot_breakdown=rt, record=rec, **extra)
+        robot_breakdown=rt, grasp_skipped=int(np.asarray(rec.grasp_skipped).sum()), record=rec,
+        no_reachable_view=int(np.sum(~np.isfinite(rec.plan_score[:nv]))), scene=scene, **extra)
 
 
 def episode_shots(scene: Scene, result: EpisodeResult) -> list:
     """What the camera saw at I^0, I^1, ..., I^n, from the record: (the scene with the objects
     present, view (6,), viewpoint index (-1 = v0), slot removed just before (-1 = none))."""
     rec = result.record
+    if result.scene is None:
+        result = dataclasses.replace(result, scene=scene)
     shots = [(scene, np.asarray(result.v0), -1, -1)]
     for s in range(int(rec.n_steps)):
         vi = int(rec.step_view[s])
-        shots.append((scene.with_active(rec.step_active[s]), np.asarray(rec.views[vi]), vi,
+        shots.append((result.scene_at(s), np.asarray(rec.views[vi]), vi,
                       int(rec.step_removed[s])))
     return shots
 

@@ -1,76 +1,215 @@
-"""Modelled robot execution time of an episode (camera moves, pick-and-place, restores).
+"""Robot execution time of an episode from planned arm motions (paper §III-F, Table I).
 
-The paper's Table I reports wall time on a real Franka arm with RRT-Connect; we have no robot,
-so robot time is modelled with constants of a Franka-like arm carrying the camera in hand at a
-cautious speed in a confined shelf (values below, in ``ROBOT``):
+The paper's Table I times a Franka arm that moves with RRT-Connect. Here every motion of the
+episode is planned with ``arm.motion`` (RRT-Connect, MuJoCo collision checks on the exported
+scene with the objects present at that moment) and timed under the joint limits; only the
+gripper actions and the image captures are constants (``RobotTimeModel``). The motions:
 
-* camera move to a new viewpoint: ``move_fixed_s`` (motion planning with RRT-Connect, start and
-  stop, settling before the shot) + straight-line camera travel / ``move_speed``;
-* every image (each new viewpoint and each re-observation after a removal): ``capture_s``;
-* each removal: ``pick_place_s`` -- from the viewpoint to the object, grasp, lift, carry it to
-  the staging area outside the ROI, release, and return the camera to the same viewpoint
-  (Alg. 2 line 14 observes again from v^{t-1});
-* each restore at the end of a removal phase (Alg. 2 line 17): ``restore_s`` -- fetch the object
-  from the staging area and put it back where it stood.
+* camera moves: from v0's configuration to each planned viewpoint's, in order (``view_ik``);
+* each removal (pick and place): viewpoint -> pre-grasp -> grasp, close the gripper, back to
+  the pre-grasp and on to the staging configuration beside the robot (``stage_q``, outside any
+  shelf), open, back to the viewpoint and capture again (Alg. 2 line 14);
+* each restore after a removal phase (line 17), last removed first: -> staging, close ->
+  pre-grasp -> grasp (the object's old place), open -> pre-grasp.
 
-Failed episodes are charged for what they did. Host-side NumPy on one episode's record.
+The grasp of a removed object is the one the episode chose (``EpisodeRecord.step_grasp``). The
+object in the hand -- carried, or between the fingers while they approach, close, open and
+leave -- is left out of the collision checks (its own sweep is not checked). A motion
+that cannot be planned -- no IK for a viewpoint, a start or goal in collision, RRT-Connect out
+of time -- is counted in ``failed`` and listed in ``plans``; it adds the straight joint-space
+duration (a lower bound) so the total stays a number, and the episode row says how many failed.
+Host-side (NumPy, OMPL, MuJoCo) on one episode's record.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import math
 
 import numpy as np
-from flax import struct
 
-from lgas_jax._src.runtime.checks import check_number
+from lgas_jax._src.arm.motion import MotionConfig
+from lgas_jax._src.runtime.checks import check_number, check_type
+
+# Staging configuration: the arm turned to its left (+y), hand low beside the base, where the
+# shelf (front face 0.30 m or more ahead, +x) never is.
+STAGE_Q = (1.5708, 0.35, 0.0, -2.2, 0.0, 2.55, 0.785)
 
 
-@struct.dataclass
+@dataclasses.dataclass(frozen=True)
 class RobotTimeModel:
-    """Constants of the modelled robot (seconds, metres per second)."""
+    """What robot time is made of: planned motions (``motion``) and constants (seconds).
 
-    move_fixed_s: float = struct.field(pytree_node=False, default=3.0)
-    move_speed: float = struct.field(pytree_node=False, default=0.25)
-    capture_s: float = struct.field(pytree_node=False, default=0.5)
-    pick_place_s: float = struct.field(pytree_node=False, default=12.0)
-    restore_s: float = struct.field(pytree_node=False, default=10.0)
+    capture_s: one image (each new viewpoint and each re-observation after a removal);
+    grasp_s: close the gripper on an object; release_s: open it; stage_q: the staging
+    configuration (7,) where removed objects wait; seed: RRT-Connect's seed (per motion it is
+    seed + the motion's index, so an episode's time is reproducible).
+    """
+
+    capture_s: float = 0.5
+    grasp_s: float = 1.0
+    release_s: float = 0.7
+    stage_q: tuple = STAGE_Q
+    motion: MotionConfig = MotionConfig()
+    seed: int = 0
 
     def __post_init__(self):
-        for name in ("move_fixed_s", "capture_s", "pick_place_s", "restore_s"):
+        for name in ("capture_s", "grasp_s", "release_s"):
             check_number("RobotTimeModel", name, getattr(self, name), 0, unit="s")
-        check_number("RobotTimeModel", "move_speed", self.move_speed, 0, lo_open=True,
-                     unit="m/s")
+        if len(self.stage_q) != 7 or not all(math.isfinite(v) for v in self.stage_q):
+            raise ValueError(f"RobotTimeModel.stage_q must be 7 finite joint angles, got "
+                             f"{self.stage_q!r}")
+        check_type("RobotTimeModel", "motion", self.motion, MotionConfig, error=TypeError)
 
     def to_dict(self) -> dict:
-        return dict(move_fixed_s=self.move_fixed_s, move_speed=self.move_speed,
-                    capture_s=self.capture_s, pick_place_s=self.pick_place_s,
-                    restore_s=self.restore_s)
+        return dict(capture_s=self.capture_s, grasp_s=self.grasp_s, release_s=self.release_s,
+                    stage_q=list(self.stage_q), seed=self.seed,
+                    motion=dataclasses.asdict(self.motion))
 
 
 ROBOT = RobotTimeModel()
 
 
-def robot_seconds(v0, views, removals, model: RobotTimeModel = ROBOT) -> dict:
-    """Modelled robot time of one episode.
+class _Timer:
+    """Plans and times an episode's motions one after the other in one ArmScene."""
 
-    v0: (6,) overview viewpoint (where the camera starts); views: (n, 6) planned viewpoints in
-    visiting order; removals: (n,) objects removed in each viewpoint's phase (each also
-    restored). Returns seconds: {"move", "capture", "pick_place", "restore", "total"}.
+    def __init__(self, arm, model: RobotTimeModel):
+        from lgas_jax._src.arm.motion import straight_duration
+
+        self.arm, self.model = arm, model
+        self.straight = straight_duration
+        self.parts = dict(move=0.0, pick_place=0.0, restore=0.0, capture=0.0, gripper=0.0)
+        self.plans, self.failed = [], 0
+
+    def move(self, part, label, q_from, q_to, away=()):
+        m = self.model
+        q_from = None if q_from is None else np.asarray(q_from, np.float64)
+        q_to = None if q_to is None else np.asarray(q_to, np.float64)
+        if q_from is None or q_to is None:
+            self.failed += 1
+            self.plans.append(dict(label=label, status="no configuration", seconds=0.0,
+                                   ok=False))
+            return
+        plan = self.arm.plan(q_from, q_to, m.motion, m.seed + len(self.plans), tuple(away))
+        secs = plan.duration if plan.ok else self.straight(q_from, q_to, m.motion)
+        self.failed += 0 if plan.ok else 1
+        self.parts[part] += secs
+        self.plans.append(dict(label=label, status=plan.status, seconds=float(secs),
+                               ok=bool(plan.ok), waypoints=int(len(plan.path))))
+
+    def const(self, part, seconds):
+        self.parts[part] += seconds
+
+
+def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, arm=None) -> dict:
+    """Robot time of one episode from planned motions (see the module doc).
+
+    q_v0 (7,): the overview's configuration; q_views: one (7,) per planned viewpoint in
+    visiting order (None where no IK was found); phases: per viewpoint, the removals made there
+    in order, each (slot, q_pre (7,), q_grasp (7,)), the q None where no grasp was found. arm:
+    an ``ArmScene`` of ``scene`` to reuse.
+    Returns {"move", "pick_place", "restore", "capture", "gripper", "total" (s), "failed"
+    (motions not planned), "plans" (each motion: label, status, seconds, ok)}.
     """
-    v0 = np.asarray(v0, np.float64).reshape(6)
-    views = np.asarray(views, np.float64).reshape(-1, 6)
-    removals = np.asarray(removals, np.int64).reshape(-1)
-    if removals.shape[0] != views.shape[0]:
-        raise ValueError(f"removals ({removals.shape[0]}) must give one count per view "
-                         f"({views.shape[0]})")
-    if np.any(removals < 0):
-        raise ValueError("removal counts must be >= 0")
-    path = np.concatenate([v0[None, :3], views[:, :3]])
-    dist = np.linalg.norm(np.diff(path, axis=0), axis=-1)
-    n_rem = int(removals.sum())
-    out = dict(move=float(len(views) * model.move_fixed_s + dist.sum() / model.move_speed),
-               capture=float((len(views) + n_rem) * model.capture_s),
-               pick_place=float(n_rem * model.pick_place_s),
-               restore=float(n_rem * model.restore_s))
+    from lgas_jax._src.arm.motion import ArmScene
+
+    if len(phases) != len(q_views):
+        raise ValueError(f"phases ({len(phases)}) must give one list of removals per view "
+                         f"({len(q_views)})")
+    m = model
+    arm = ArmScene(scene) if arm is None else arm
+    t = _Timer(arm, m)
+    stage = np.asarray(m.stage_q, np.float64)
+    q = None if q_v0 is None else np.asarray(q_v0, np.float64)
+    for i, (qv, removals) in enumerate(zip(q_views, phases)):
+        qv = None if qv is None else np.asarray(qv, np.float64)
+        t.move("move", f"view {i}", q, qv)
+        q = qv if qv is not None else q
+        t.const("capture", m.capture_s)
+        away = []
+        for slot, pre, grasp in removals:
+            t.move("pick_place", f"view {i}: to object {slot}", q, pre, away)
+            t.move("pick_place", f"view {i}: approach {slot}", pre, grasp, away + [slot])
+            t.const("gripper", m.grasp_s)
+            t.move("pick_place", f"view {i}: retreat {slot}", grasp, pre, away + [slot])
+            t.move("pick_place", f"view {i}: carry {slot}", pre, stage, away + [slot])
+            t.const("gripper", m.release_s)
+            away.append(slot)
+            t.move("pick_place", f"view {i}: back to view", stage, q, away)
+            t.const("capture", m.capture_s)
+        cur = q
+        for slot, pre, grasp in reversed(removals):  # line 17: put every object back
+            away.remove(slot)
+            t.move("restore", f"view {i}: fetch {slot}", cur, stage, away + [slot])
+            t.const("gripper", m.grasp_s)
+            t.move("restore", f"view {i}: carry back {slot}", stage, pre, away + [slot])
+            t.move("restore", f"view {i}: place {slot}", pre, grasp, away + [slot])
+            t.const("gripper", m.release_s)
+            t.move("restore", f"view {i}: leave {slot}", grasp, pre, away + [slot])
+            cur = pre if pre is not None else cur
+        q = cur
+    out = dict(t.parts)
     out["total"] = float(sum(out.values()))
+    out.update(failed=t.failed, plans=t.plans)
     return out
+
+
+@functools.cache
+def _grasp_fn():
+    import jax
+
+    from lgas_jax._src.arm.grasp import grasp_candidates
+
+    return jax.jit(grasp_candidates)
+
+
+def _grasp_jit(key, scene):
+    return _grasp_fn()(key, scene)
+
+
+def episode_motions(scene, rec, v0, key=None):
+    """The configurations an episode's motions join: (q_v0, q_views, phases) for
+    ``robot_seconds``, from ONE scene's record (NumPy or arrays).
+
+    Viewpoints get ``view_ik`` on the true scene (one batched solve; None where it finds no
+    collision-free posture). A removal's grasp is the record's ``step_grasp``; a record made
+    without the arm in the loop (SensingConfig.grasp None) has none, and the grasp is then
+    solved here with the objects present at that step (None where the arm cannot grasp it).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from lgas_jax._src.arm.grasp import graspable
+    from lgas_jax._src.arm.ik import view_ik
+
+    key = jax.random.PRNGKey(0) if key is None else key
+    nv, ns = int(rec.n_views), int(rec.n_steps)
+    # all max_views rows (unused ones repeat v0): one view_ik compile for every episode
+    views = np.asarray(rec.views, np.float32).copy()
+    views[nv:] = np.asarray(v0, np.float32)
+    views = np.concatenate([np.asarray(v0, np.float32)[None], views])
+    q, ok = (np.asarray(a) for a in view_ik(key, jnp.asarray(views), scene))
+    qs = [q[i].astype(np.float64) if ok[i] else None for i in range(nv + 1)]
+    phases = [[] for _ in range(nv)]
+    grasps = None
+    for s in range(ns):
+        slot = int(rec.step_removed[s])
+        if slot < 0:
+            continue
+        pre, grasp = (np.asarray(rec.step_grasp[s, j], np.float64) for j in (0, 1))
+        if not np.any(grasp):  # no grasp in the record: solve it with what was present
+            if grasps is None:
+                grasps = _grasp_jit(jax.random.fold_in(key, 1), scene)
+            active = np.asarray(rec.step_active[s - 1]) if s > 0 else np.asarray(scene.active)
+            can, gq = graspable(grasps, scene, jnp.asarray(active))
+            pre, grasp = ((np.asarray(gq[slot, 0], np.float64), np.asarray(gq[slot, 1],
+                          np.float64)) if bool(can[slot]) else (None, None))
+        phases[int(rec.step_view[s])].append((slot, pre, grasp))
+    return qs[0], qs[1:], phases
+
+
+def episode_robot_seconds(scene, rec, v0, model: RobotTimeModel = ROBOT) -> dict:
+    """``robot_seconds`` of ONE scene's EpisodeRecord (see ``episode_motions``)."""
+    q_v0, q_views, phases = episode_motions(scene, rec, v0)
+    return robot_seconds(scene, q_v0, q_views, phases, model)

@@ -5,7 +5,7 @@ argument shapes, so timed calls never include compilation; ``start_precompile`` 
 several programs at once in the background (evaluate.py: every method's, while it prepares the
 scenes and prompts).
 ``run_episode`` runs ONE scene from a prompt: prompt -> ROI (§III-B), the jitted core, timing,
-modelled robot time, and the images the user sees, re-rendered from the record.
+robot time from planned arm motions, and the images the user sees, re-rendered from the record.
 """
 
 from __future__ import annotations
@@ -255,7 +255,7 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     rec = jax.block_until_ready(exe(*args))
     plan_s = time.perf_counter() - t0
     res = result_from_record(rec, initial_viewpoint(scene, cfg.views), m.name,
-                             prompt if isinstance(prompt, str) else "", robot,
+                             prompt if isinstance(prompt, str) else "", robot, scene=scene,
                              planning_seconds=plan_s, compile_seconds=compile_s,
                              parse_seconds=parse_s, roi=roi, command=cmd)
     if images:

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from flax import struct
 
+from lgas_jax._src.arm.grasp import GraspConfig
 from lgas_jax._src.geometry.camera import CameraConfig
-from lgas_jax._src.runtime.checks import check_int, check_number, check_type
+from lgas_jax._src.runtime.checks import check_choice, check_int, check_number, check_type
 from lgas_jax._src.planning.gmm import MPCConfig
+from lgas_jax._src.planning.relocation import RELOCATIONS, PlacementConfig
 from lgas_jax._src.models.predict import check_trunk_dtype
 from lgas_jax._src.sensing.noise import SensorNoise
 from lgas_jax._src.sensing.views import ViewConfig
@@ -75,6 +77,14 @@ class SensingConfig:
     (1 + S) x H x W x 8 bytes per episode.
     trunk_dtype: "float32" (default) or "bfloat16": the learned scorers' 3D-CNN trunk computes
     in this dtype (weights cast at each decision; features and head stay float32).
+    grasp: a ``GraspConfig`` (default): an object can be removed only when the arm can grasp it
+    now (arm.grasp); None: any visible object can be taken out (no arm; for comparison).
+    relocation: where a removed object goes (Alg. 2 lines 12-13). "shelf" (default): to a spot
+    on the shelf board outside the ROI (planning/relocation.py, searched with ``placement``),
+    where it stands and occludes until the restoration puts it back; an object with no spot
+    stays, and the policy takes the next one. "staging": out of the shelf to a staging area,
+    where it neither occludes nor is seen (``max_removals_per_view`` is its capacity).
+    placement: the ``PlacementConfig`` of the "shelf" search.
     """
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
@@ -99,6 +109,10 @@ class SensingConfig:
     sensor_noise: SensorNoise | None = struct.field(pytree_node=False, default=None)
     keep_frames: bool = struct.field(pytree_node=False, default=False)
     trunk_dtype: str = struct.field(pytree_node=False, default="float32")
+    grasp: GraspConfig | None = struct.field(pytree_node=False, default_factory=GraspConfig)
+    relocation: str = struct.field(pytree_node=False, default="shelf")
+    placement: PlacementConfig = struct.field(pytree_node=False,
+                                              default_factory=PlacementConfig)
 
     def __post_init__(self):
         own = "SensingConfig"
@@ -121,6 +135,9 @@ class SensingConfig:
         check_type(own, "sensor_noise", self.sensor_noise, SensorNoise, optional=True)
         check_trunk_dtype(self.trunk_dtype, "SensingConfig.trunk_dtype")
         check_number(own, "ig_step", self.ig_step, 0.05, 1.0, unit="voxels")
+        check_type(own, "grasp", self.grasp, GraspConfig, optional=True)
+        check_choice(own, "relocation", self.relocation, RELOCATIONS)
+        check_type(own, "placement", self.placement, PlacementConfig)
 
     def removals_per_view(self, num_slots: int) -> int:
         """The removal-phase bound for a scene with ``num_slots`` object slots."""
@@ -148,4 +165,6 @@ class SensingConfig:
                     mpc=m(self.mpc), cheap_mpc=m(self.cheap_mpc), ig_step=self.ig_step,
                     reach=self.views.reach, trunk_dtype=self.trunk_dtype,
                     sensor_noise=None if self.sensor_noise is None
-                    else self.sensor_noise.to_dict())
+                    else self.sensor_noise.to_dict(),
+                    grasp=None if self.grasp is None else self.grasp.to_dict(),
+                    relocation=self.relocation, placement=self.placement.to_dict())

@@ -4,7 +4,7 @@
 over planned viewpoints, an inner one over the removal phase at each viewpoint. It returns a
 fixed-size ``EpisodeRecord`` (never images); ``jax.vmap`` batches it over scenes (evaluate.py).
 runner.py is the Python edge: the compiled programs and ``run_episode`` (prompt -> ROI,
-§III-B, the jitted core, timing, modelled robot time, the images the user sees).
+§III-B, the jitted core, timing, robot time, the images the user sees).
 
 Choices Alg. 2 leaves open (documented once):
 
@@ -14,19 +14,31 @@ Choices Alg. 2 leaves open (documented once):
   (Alg. 2 line 1 read literally) and at least one viewpoint is planned. v0 is never counted as
   a viewpoint (the robot starts there).
 * Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
-  ``views.feasible`` on the current belief; when no feasible sample is found the camera goes back
-  to v0 (always reachable). Every iteration counts as one unique viewpoint.
+  ``views.feasible`` on the current belief, and the arm's test (``arm.view_feasible``: view IK
+  finds a configuration collision-free on the belief) on every sample (or, with
+  ``ViewConfig.arm_in_search=False``, on the search's elites, best first); when no feasible view
+  is found the camera goes back to v0 (reachable on every sampled scene, tests/test_arm.py).
+  Every iteration counts as one unique viewpoint.
 * Removal phase (lines 9-16): after each observation the per-object frame summary is computed
   (removal.py); while c < c_max, the policy has a candidate and fewer than
-  ``removals_per_view`` objects were removed, the chosen object is taken out -- modelled as
-  ``active = False``, i.e. carried to a staging area outside the shelf, where it neither occludes
-  nor is seen -- and the scene is observed again from the SAME viewpoint.
+  ``removals_per_view`` objects were removed, the chosen object is taken out and the scene is
+  observed again from the SAME viewpoint. ``SensingConfig.relocation`` says where it goes:
+  "shelf" (default) -- to a spot on the board outside the ROI in observed free space that the
+  arm can reach (planning/relocation.py); it is rendered there and occludes, and the policy does
+  not take it again in this phase; an object with no spot stays where it is and the policy
+  takes the next one (counted in ``EpisodeRecord.place_failed`` / ``place_refused``) --
+  or "staging" -- ``active = False``, carried to a staging area outside the shelf, where it
+  neither occludes nor is seen. With
+  ``SensingConfig.grasp`` the policy only chooses among objects the arm can grasp now
+  (``arm.grasp.graspable``: reach solved once per episode, collisions with what is present
+  tested at every decision); those it skips are marked in ``EpisodeRecord.grasp_skipped``.
 * Futile removals: an object whose latest removal, from a viewpoint near the current one, gained
   less than ``SensingConfig.min_removal_gain`` coverage is no candidate there
   (``futile_removals``): eq. (4) ignores what is already observed, and a blocker whose far side
   was seen from close by blocks nothing new. Alg. 2 has no such rule (min_removal_gain = 0).
-* Restoration (line 17): after the phase every removed object is put back (the next plan sees
-  ``scene.active`` again). Voxel labels only rise, so space observed while an object was away
+* Restoration (line 17): after the phase every removed object is put back where it stood (the
+  next plan and phase start from ``scene`` itself: poses and ``active`` exactly as given). Voxel
+  labels only rise, so space observed while an object was away
   stays observed (the coverage of eq. 1 counts it as seen).
 * Success: c >= c_max with at most ``max_views`` planned viewpoints.
 * Sensor model: with ``SensingConfig.sensor_noise`` every integrated frame (I^0 included) goes
@@ -40,10 +52,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from lgas_jax._src.arm.feasibility import view_feasible
+from lgas_jax._src.arm.grasp import grasp_candidates, graspable
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.gmm import gmm_mpc
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.planning.removal import frame_objects, select_object
+from lgas_jax._src.planning.relocation import Placement, find_placement
+from lgas_jax._src.planning.removal import candidates, frame_objects, select_object
 from lgas_jax._src.planning.scorers import Scorer, make_score_fn
 from lgas_jax._src.sensing.noise import apply_sensor_noise, frame_noise_key
 from lgas_jax._src.scene.scene import Scene
@@ -62,6 +77,15 @@ class EpisodeRecord:
     viewpoint; step_view (S,): viewpoint index of each step (-1 = padding); step_coverage (S,):
     ROI coverage after the step; step_active (S, K): objects present in the step's image;
     n_views, n_steps, objects_moved: counts; coverage0: after v0; coverage: final; success;
+    step_grasp (S, 2, 7): joint angles (pre-grasp, grasp) of the object removed before step s
+    (zeros where none); grasp_skipped (K,): objects the policy would have taken at some
+    decision but the arm could not grasp then (arm.grasp; all False with cfg.grasp None);
+    step_place (S, 3): where the object removed before step s was put on the board
+    (relocation "shelf"; its old centre with "staging"; zeros where none), its orientation kept;
+    step_place_q (S, 2, 7): the pre-place and place joint angles of that move (zeros without an
+    arm or with "staging"); place_tries, place_failed: placement searches run and those that
+    found no spot; place_refused (K,): objects the policy chose at some decision that found no
+    spot (they stayed);
     frame_depth (1 + S, H, W) float32, frame_seg (1 + S, H, W) int32: the images the episode
     integrated (0 = I^0, s + 1 = step s; zeros past n_steps), only with cfg.keep_frames, else
     None.
@@ -80,6 +104,13 @@ class EpisodeRecord:
     coverage0: jax.Array
     coverage: jax.Array
     success: jax.Array
+    step_grasp: jax.Array
+    grasp_skipped: jax.Array
+    step_place: jax.Array
+    step_place_q: jax.Array
+    place_tries: jax.Array
+    place_failed: jax.Array
+    place_refused: jax.Array
     frame_depth: jax.Array | None = None
     frame_seg: jax.Array | None = None
 
@@ -92,11 +123,22 @@ def _empty_record(num_views: int, num_steps: int, num_slots: int) -> EpisodeReco
         step_removed=i32(num_steps), step_coverage=jnp.zeros(num_steps),
         step_active=jnp.zeros((num_steps, num_slots), bool), n_views=jnp.int32(0),
         n_steps=jnp.int32(0), objects_moved=jnp.int32(0), coverage0=jnp.float32(0),
-        coverage=jnp.float32(0), success=jnp.bool_(False))
+        coverage=jnp.float32(0), success=jnp.bool_(False),
+        step_grasp=jnp.zeros((num_steps, 2, 7), jnp.float32),
+        grasp_skipped=jnp.zeros(num_slots, bool),
+        step_place=jnp.zeros((num_steps, 3), jnp.float32),
+        step_place_q=jnp.zeros((num_steps, 2, 7), jnp.float32), place_tries=jnp.int32(0),
+        place_failed=jnp.int32(0), place_refused=jnp.zeros(num_slots, bool))
 
 
-def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None) -> EpisodeRecord:
+def _log(rec: EpisodeRecord, view_idx, removed, cov, active, frame=None,
+         grasp_q=None, place=None) -> EpisodeRecord:
     i = rec.n_steps
+    if grasp_q is not None:
+        rec = rec.replace(step_grasp=rec.step_grasp.at[i].set(grasp_q))
+    if place is not None:
+        rec = rec.replace(step_place=rec.step_place.at[i].set(place.pos),
+                          step_place_q=rec.step_place_q.at[i].set(place.q))
     if rec.frame_depth is not None:  # cfg.keep_frames: image i + 1 is this step's
         rec = rec.replace(frame_depth=rec.frame_depth.at[i + 1].set(frame.depth),
                           frame_seg=rec.frame_seg.at[i + 1].set(frame.seg))
@@ -142,21 +184,32 @@ def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Sco
 
     The scorer's expensive part runs once (the nets' trunk), then every candidate is scored in
     batches; the search box is ``views.search_bounds`` and ``views.feasible`` on ``state``
-    filters it. Returns (view (6,), score ()): the best feasible view, or v0 with score -inf
-    when no sampled view is feasible. visited (V, 6), n_visited: viewpoints already taken;
-    candidates that repeat one of them (``revisits``) are infeasible.
+    filters it; the arm's test picks the best elite the robot can take (module doc). Returns
+    (view (6,), score ()): the best feasible view, or v0 with score -inf when none is.
+    visited (V, 6), n_visited: viewpoints already taken; candidates that repeat one of them
+    (``revisits``) are infeasible.
     """
     mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
     lower, upper = search_bounds(scene, cfg.views)
     score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
 
+    k_arm = jax.random.fold_in(key, 1)
+    arm = cfg.views.reach_model == "arm"
+
     def feas(views):
-        ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
+        if arm and cfg.views.arm_in_search:
+            ok = view_feasible(k_arm, views, scene, state, cfg.views)
+        else:
+            ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
         if visited is None:
             return ok
         return ok & ~revisits(views, visited, n_visited, cfg)
 
-    best, _, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
+    best, elites, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
+    if arm and not cfg.views.arm_in_search:  # the best elite the arm can take
+        valid = jnp.isfinite(scores) & view_feasible(k_arm, elites, scene, state, cfg.views)
+        i = jnp.argmax(valid)
+        best, scores = elites[i], jnp.where(valid[i], scores[i], -jnp.inf)[None]
     ok = jnp.isfinite(scores[0])
     return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), scores[0]
 
@@ -193,16 +246,62 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         state = integrate(state, overview.depth, v0, cam, zero_free)
     cov0 = coverage(state, roi_mask)
 
-    def look(state, active, view, frame):
-        """observe(v) of Alg. 2: image with the present objects, belief update, coverage."""
-        r = shot(scene.with_active(active), view, frame)
+    def look(state, cur, view, frame):
+        """observe(v) of Alg. 2: image of the scene as it stands now (``cur``: relocated
+        objects where they were put, staged ones inactive), belief update, coverage."""
+        r = shot(cur, view, frame)
         state = integrate(state, r.depth, view, cam, zero_free)
         info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
         return state, coverage(state, roi_mask), info, r
 
-    def choose(key, info, active):
-        return select_object(key, info, active, policy, cfg.min_block_score,
-                             cfg.min_visible_points)
+    # reach of every object's grasps, once (objects only leave and come back to their place)
+    grasps = (None if cfg.grasp is None else
+              grasp_candidates(jax.random.fold_in(key, 0x67726173), scene, cfg.grasp))
+
+    def choose(key, info, cur, moved, state, view, rec):
+        """Lines 9, 15: the next object among those the arm can grasp now and (relocation
+        "shelf") can put down somewhere; the others the policy would have taken are marked in
+        rec.grasp_skipped / rec.place_refused. cur: the scene as it stands; moved (K,): objects
+        taken in this phase (not taken again). -> (slot, found, its grasp's joint angles (2, 7),
+        its Placement, rec)."""
+        takeable = cur.active & ~moved
+        if grasps is None:
+            can, q = None, jnp.zeros((k_slots, 2, 7))
+        else:
+            can, q = graspable(grasps, cur, cur.active, cfg.grasp)
+            wanted = candidates(info, takeable, policy, cfg.min_block_score,
+                                cfg.min_visible_points)
+            rec = rec.replace(grasp_skipped=rec.grasp_skipped | (wanted & ~can))
+
+        def pick(refused):
+            return select_object(key, info, takeable & ~refused, policy, cfg.min_block_score,
+                                 cfg.min_visible_points, graspable=can)
+
+        slot, found = pick(jnp.zeros(k_slots, bool))
+        none = Placement(ok=jnp.bool_(False), pos=cur.obj_pos[jnp.maximum(slot, 0)],
+                         q=jnp.zeros((2, 7)), valid=jnp.int32(0))
+        if cfg.relocation == "staging":
+            return slot, found, q[jnp.maximum(slot, 0)], none, rec
+
+        # no spot for the chosen object: it stays, and the policy takes the next one
+        def p_cond(c):
+            _, found, place, _, _ = c
+            return found & ~place.ok
+
+        def p_body(c):
+            slot, _, _, refused, n = c
+            place = find_placement(jax.random.fold_in(key, n), cur, slot, q[slot], state, view,
+                                   roi_box, cfg.placement, cfg.grasp)
+            refused = refused | ((jnp.arange(k_slots) == slot) & ~place.ok)
+            nxt, nxt_found = pick(refused)
+            return (jnp.where(place.ok, slot, nxt), place.ok | nxt_found, place, refused, n + 1)
+
+        slot, found, place, refused, n = jax.lax.while_loop(
+            p_cond, p_body, (slot, found, none, jnp.zeros(k_slots, bool), jnp.int32(0)))
+        rec = rec.replace(place_tries=rec.place_tries + n,
+                          place_failed=rec.place_failed + refused.sum(),
+                          place_refused=rec.place_refused | refused)
+        return slot, found, q[jnp.maximum(slot, 0)], place, rec
 
     def view_cond(c):
         _, _, cov, rec, _ = c
@@ -229,26 +328,37 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         # copy of the renderer and the frame summary: pass i = 0 observes v with every object
         # in place, pass i >= 1 first takes out the object chosen after pass i - 1.
         def rm_cond(d):
-            _, cov, _, _, found, i, _, _ = d
+            _, cov, _, _, _, _, _, found, i, _, _ = d
             return (i == 0) | ((cov < cfg.c_max) & found & (i <= r_max))  # line 10
 
         def rm_body(d):
-            state, cov_before, active, slot, _, i, rec, (last_view, last_gain) = d
+            state, cov_before, cur, moved, slot, gq, place, _, i, rec, (last_view, last_gain) = d
             removed = jnp.where(i > 0, slot, -1)
-            # lines 12-13: pop, carry to the staging area
-            active = jnp.where(i > 0, active.at[slot].set(False), active)
-            state, cov, info, r = look(state, active, view, rec.n_steps + 1)  # lines 8, 14
-            rec = _log(rec, vi, removed, cov, active, r)
-            at = jnp.where(i > 0, slot, k_slots)  # out of range: the update is dropped
+            # lines 12-13: pop, relocate (on the board, or out to the staging area)
+            take = i > 0
+            if cfg.relocation == "staging":
+                cur = cur.replace(active=jnp.where(take, cur.active.at[slot].set(False),
+                                                   cur.active))
+            else:
+                cur = cur.replace(obj_pos=jnp.where(take, cur.obj_pos.at[slot].set(place.pos),
+                                                    cur.obj_pos))
+            moved = jnp.where(take, moved.at[slot].set(True), moved)
+            state, cov, info, r = look(state, cur, view, rec.n_steps + 1)  # lines 8, 14
+            rec = _log(rec, vi, removed, cov, cur.active, r, jnp.where(take, gq, 0.0),
+                       jax.tree_util.tree_map(lambda x: jnp.where(take, x, 0), place))
+            at = jnp.where(take, slot, k_slots)  # out of range: the update is dropped
             last = (last_view.at[at].set(view, mode="drop"),
                     last_gain.at[at].set(cov - cov_before, mode="drop"))
-            slot, found = choose(jax.random.fold_in(k_rm, i), info,
-                                 active & ~futile)  # lines 9, 15
-            return state, cov, active, slot, found, i + 1, rec, last
+            slot, found, gq, place, rec = choose(jax.random.fold_in(k_rm, i), info, cur,
+                                                 moved | futile, state, view, rec)  # 9, 15
+            return state, cov, cur, moved, slot, gq, place, found, i + 1, rec, last
 
-        state, cov, _, _, _, passes, rec, last = jax.lax.while_loop(
-            rm_cond, rm_body, (state, cov, scene.active, jnp.int32(0), jnp.bool_(False),
-                               jnp.int32(0), rec, (last_view, last_gain)))
+        none = Placement(ok=jnp.bool_(False), pos=jnp.zeros(3), q=jnp.zeros((2, 7)),
+                         valid=jnp.int32(0))
+        state, cov, _, _, _, _, _, _, passes, rec, last = jax.lax.while_loop(
+            rm_cond, rm_body, (state, cov, scene, jnp.zeros(k_slots, bool), jnp.int32(0),
+                               jnp.zeros((2, 7)), none, jnp.bool_(False), jnp.int32(0), rec,
+                               (last_view, last_gain)))
         n_rm = passes - 1
         # line 17: restoration -- the next iteration plans and looks with scene.active again
         rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,

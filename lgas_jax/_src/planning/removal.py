@@ -69,13 +69,25 @@ def frame_objects(depth, seg, view, cam, state, roi_box, num_objects: int) -> Fr
                         nearest=jnp.where(count > 0, nearest, jnp.inf))
 
 
+def candidates(info: FrameObjects, active, policy, min_block_score: float,
+               min_visible_points: int):
+    """(K,) bool: the objects ``policy`` would choose among (VB: visible with an eq. (4) score
+    at or above the heap's threshold; RB / NB: visible and overlapping the ROI's view)."""
+    visible = active & (info.points >= min_visible_points)
+    vb = visible & (info.blocking > min_block_score)  # blocking_order_padded's test
+    return jnp.where(policy == 0, vb, visible & info.overlap)
+
+
 def select_object(key, info: FrameObjects, active, policy, min_block_score: float,
-                  min_visible_points: int):
+                  min_visible_points: int, graspable=None):
     """The next object to remove under ``policy`` (traced int: index into POLICIES).
 
-    active: (K,) bool slots present now. Returns (slot () int32, found () bool); slot is -1 when
-    nothing qualifies (the removal phase ends).
+    active: (K,) bool slots present now; graspable: (K,) bool objects the arm can grasp now
+    (arm.grasp; None = all): the others are skipped, as if not there. Returns (slot () int32,
+    found () bool); slot is -1 when nothing qualifies (the removal phase ends).
     """
+    if graspable is not None:
+        active = active & graspable
     visible = active & (info.points >= min_visible_points)
     order, count = blocking_order_padded(jnp.where(visible, info.blocking, 0.0),
                                          min_block_score)

@@ -2,14 +2,16 @@
 
 Object slot k is the geom (and free body) ``obj_k``; shelf boards are ``shelf_*`` geoms on the
 world body. Only active slots are written unless ``include_inactive`` is set (then inactive
-slots are parked below the floor, where no camera sees them).
+slots are parked below the floor, where no camera sees them). With ``arm=True`` the robot arm
+of ``arm_model`` (base at the world origin, joints ``joint1`` .. ``joint7``, camera
+``wrist_cam``) is written too.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from lgas_jax._src.scene import catalog
+from lgas_jax._src.scene import arm_model, catalog
 from lgas_jax._src.scene.scene import SHELF_PART_NAMES, Scene, shelf_boxes
 
 _MJ_TYPE = {catalog.BOX: "box", catalog.CYLINDER: "cylinder", catalog.SPHERE: "sphere",
@@ -29,8 +31,12 @@ def _geom_size(kind: int, size) -> str:
 
 
 def scene_to_mjcf(scene: Scene, include_inactive: bool = False, timestep: float = 0.002,
-                  friction: float = 0.9) -> str:
-    """MJCF text of one scene; ``mujoco.MjModel.from_xml_string`` loads it."""
+                  friction: float = 0.9, arm: bool = False, cam=None) -> str:
+    """MJCF text of one scene; ``mujoco.MjModel.from_xml_string`` loads it.
+
+    arm: also write the robot arm (``arm_model``); cam: the CameraConfig whose field of view
+    the arm's ``wrist_cam`` gets (default CameraConfig()).
+    """
     if scene.batch_shape:
         raise ValueError(f"scene_to_mjcf takes one scene, got a batch of shape {scene.batch_shape};"
                          " index it first (scenes[i])")
@@ -40,10 +46,13 @@ def scene_to_mjcf(scene: Scene, include_inactive: bool = False, timestep: float 
     active = np.asarray(scene.active)
     lines = [
         '<mujoco model="lgas_shelf">',
+        *([arm_model.COMPILER_XML] if arm else []),
         f'  <option timestep="{timestep}" gravity="0 0 -9.81"/>',
         # mjx.ray indexes materials; a dummy one keeps models without any working there
         '  <asset><material name="default_mat" rgba="1 1 1 1"/></asset>',
-        f'  <default><geom friction="{friction} 0.01 0.001" solref="0.004 1"/></default>',
+        f'  <default><geom friction="{friction} 0.01 0.001" solref="0.004 1"/>',
+        *(arm_model.arm_default_xml() if arm else []),
+        '  </default>',
         '  <worldbody>',
         '    <light name="key" pos="-1 0.5 2" dir="1 -0.3 -1" directional="true"/>',
     ]
@@ -61,5 +70,10 @@ def scene_to_mjcf(scene: Scene, include_inactive: bool = False, timestep: float 
             f'rgba="{_f(rgb[k])} 1" density="400"/>',
             '    </body>',
         ]
-    lines += ['  </worldbody>', '</mujoco>']
+    if arm:
+        lines += arm_model.arm_body_xml(cam)
+    lines.append('  </worldbody>')
+    if arm:
+        lines += arm_model.arm_contact_xml()
+    lines.append('</mujoco>')
     return "\n".join(lines)

@@ -1,8 +1,13 @@
 """Viewpoints: the initial overview (Alg. 2, line 2), the search box and feasibility.
 
-A viewpoint is 6 numbers: camera position p then look-at point f, world frame (docs/DESIGN.md, "Conventions").
-Feasible: p in front of the shelf opening or in observed free space inside the shelf (with a
-voxel of clearance), f inside the interior, p within arm reach, and f not too close to p.
+A viewpoint is 6 numbers: camera position p then look-at point f, world frame (docs/DESIGN.md,
+"Conventions").
+Feasible (``feasible``): p in front of the shelf opening or in observed free space inside the
+shelf (with a voxel of clearance), f inside the interior, and f not too close to p; and the
+arm can take it. With ``ViewConfig.reach_model = "arm"`` (default) the arm's test is
+``arm.view_feasible``: view IK finds a configuration that is collision-free on the belief (the
+arm layer, above this one, adds it). ``"sphere"`` keeps the earlier proxy for comparison: p
+within ``reach`` of ``reach_origin``, tested here.
 """
 
 from __future__ import annotations
@@ -13,27 +18,53 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from lgas_jax._src.runtime.checks import check_number, is_number
+from lgas_jax._src.runtime.checks import check_choice, check_number, check_type, is_number
+from lgas_jax._src.scene.arm_model import IKConfig
 from lgas_jax._src.sensing.voxels import FREE, VoxelState
+
+REACH_MODELS = ("arm", "sphere")
+# the planner's IK budget per candidate view (view_ik's default IKConfig is the thorough one)
+SEARCH_IK = IKConfig(restarts=2, iterations=15)
 
 
 @struct.dataclass
 class ViewConfig:
     """Static limits of the viewpoint search.
 
+    reach_model: "arm" (a view is reachable when the arm's view IK finds a collision-free
+    configuration, ``arm.view_feasible``) or "sphere" (the camera within ``reach`` of
+    ``reach_origin``, the proxy kept for comparison); ik: the IK budget of that test per
+    candidate (restarts, iterations, tolerances); arm_in_search: True (default): the arm's
+    test runs on every sample inside the search, so the search moves toward views the arm can
+    take (about 3x the decision's time on a CPU, bench/arm.py); False: the search filters with
+    the cheap rule of ``feasible`` only and the arm's test picks the best of its elites the
+    arm can take (cheaper, but when the elites cluster where the arm cannot go, as on the
+    default scene's first decision, the plan falls back to v0);
     reach: arm-reach radius (m) around reach_origin (the shoulder of a Franka-like arm,
-    0.333 m above the base); standoff: how far in front of the opening the camera may go (m);
+    0.333 m above the base), used by reach_model "sphere"; standoff: how far in front of the
+    opening the camera may go (m);
     min_range: least distance from camera to look-at point (m); overview_distance: how far in
-    front of the opening the initial viewpoint stands (m).
+    front of the opening the initial viewpoint stands (m), but never nearer the robot base than
+    overview_min_x (m, along +x): a Panda-class arm folds badly to hold a camera right above
+    its base, so with the shelf 30-70 cm away the overview of a near shelf stands closer to
+    its opening (its reach on every sampled scene is tested in tests/test_arm.py).
     """
 
+    reach_model: str = struct.field(pytree_node=False, default="arm")
+    ik: IKConfig = struct.field(pytree_node=False, default=SEARCH_IK)
+    arm_in_search: bool = struct.field(pytree_node=False, default=True)
     reach: float = struct.field(pytree_node=False, default=0.85)
     reach_origin: tuple = struct.field(pytree_node=False, default=(0.0, 0.0, 0.333))
     standoff: float = struct.field(pytree_node=False, default=0.45)
     min_range: float = struct.field(pytree_node=False, default=0.10)
     overview_distance: float = struct.field(pytree_node=False, default=0.30)
+    overview_min_x: float = struct.field(pytree_node=False, default=0.25)
 
     def __post_init__(self):
+        check_choice("ViewConfig", "reach_model", self.reach_model, REACH_MODELS)
+        check_type("ViewConfig", "ik", self.ik, IKConfig)
+        check_type("ViewConfig", "arm_in_search", self.arm_in_search, bool)
+        check_number("ViewConfig", "overview_min_x", self.overview_min_x, unit="m")
         for name in ("reach", "standoff", "min_range", "overview_distance"):
             check_number("ViewConfig", name, getattr(self, name), 0, lo_open=True, unit="m")
         if len(self.reach_origin) != 3 or not all(is_number(v) for v in self.reach_origin):
@@ -41,12 +72,15 @@ class ViewConfig:
                              f"{self.reach_origin!r}")
 
 
+
 def initial_viewpoint(scene, cfg: ViewConfig | None = None):
-    """v0 (6,): from in front of the opening, a little above mid-height, at the interior centre."""
+    """v0 (6,): from in front of the opening (``overview_distance``, at least
+    ``overview_min_x`` from the base), a little above mid-height, at the interior centre."""
     cfg = ViewConfig() if cfg is None else cfg
     lo, hi = scene.shelf_lo, scene.shelf_hi
     centre = (lo + hi) / 2
-    p = jnp.stack([lo[..., 0] - cfg.overview_distance, centre[..., 1],
+    x = jnp.maximum(lo[..., 0] - cfg.overview_distance, cfg.overview_min_x)
+    p = jnp.stack([x, centre[..., 1],
                    centre[..., 2] + 0.25 * (hi[..., 2] - lo[..., 2])], -1)
     return jnp.concatenate([p, centre], -1)
 
@@ -60,7 +94,8 @@ def search_bounds(scene, cfg: ViewConfig | None = None):
 
 
 def feasible(views, scene, state: VoxelState, cfg: ViewConfig | None = None):
-    """(B, 6) viewpoints -> (B,) bool, see the module doc for the rule."""
+    """(B, 6) viewpoints -> (B,) bool: the module doc's rule without the arm's IK test (which
+    ``arm.view_feasible`` adds for reach_model "arm"); with "sphere", the reach sphere."""
     cfg = ViewConfig() if cfg is None else cfg
     p, f = views[..., :3], views[..., 3:]
     lo, hi = scene.shelf_lo, scene.shelf_hi
@@ -69,6 +104,8 @@ def feasible(views, scene, state: VoxelState, cfg: ViewConfig | None = None):
     inside = _in_free_space(p, state)
     f_in = jnp.all((f > lo) & (f < hi), -1)
     reach = jnp.linalg.norm(p - jnp.asarray(cfg.reach_origin), axis=-1) <= cfg.reach
+    if cfg.reach_model != "sphere":
+        reach = True
     far_enough = jnp.linalg.norm(f - p, axis=-1) >= cfg.min_range
     return (in_front | inside) & f_in & reach & far_enough
 
@@ -89,23 +126,30 @@ def _in_free_space(p, state: VoxelState):
     return ok
 
 
-@functools.partial(jax.jit, static_argnames=("n", "cfg", "oversample"))
-def sample_feasible_views(key, scene, state: VoxelState, n: int, cfg: ViewConfig | None = None,
-                          oversample: int = 8):
-    """Draw ``n`` feasible viewpoints: -> (views (n, 6), ok (n,) bool).
-
-    Half the candidates put the camera in front of the opening, half anywhere in the search
-    box (so cameras inside observed free space come up once there is some). The first ``n``
-    feasible candidates are returned; ``ok`` is False where fewer were found.
-    """
+def candidate_views(key, scene, m: int, cfg: ViewConfig | None = None):
+    """(m, 6) random candidates in the search box: half put the camera in front of the
+    opening, half anywhere in the box (so cameras inside observed free space come up once
+    there is some)."""
     cfg = ViewConfig() if cfg is None else cfg
     lower, upper = search_bounds(scene, cfg)
-    m = n * oversample
     k1, k2 = jax.random.split(key)
     u = jax.random.uniform(k1, (m, 6))
     v = lower + u * (upper - lower)
     front_x = scene.shelf_lo[0] - u[:, 0] * cfg.standoff
-    v = v.at[:, 0].set(jnp.where(jax.random.bernoulli(k2, 0.5, (m,)), front_x, v[:, 0]))
+    return v.at[:, 0].set(jnp.where(jax.random.bernoulli(k2, 0.5, (m,)), front_x, v[:, 0]))
+
+
+@functools.partial(jax.jit, static_argnames=("n", "cfg", "oversample"))
+def sample_feasible_views(key, scene, state: VoxelState, n: int, cfg: ViewConfig | None = None,
+                          oversample: int = 8):
+    """Draw ``n`` viewpoints that pass ``feasible``: -> (views (n, 6), ok (n,) bool).
+
+    Candidates from ``candidate_views``; the first ``n`` that pass are returned, ``ok`` is
+    False where fewer were found. The arm's IK test is not applied here
+    (``arm.sample_reachable_views`` applies it).
+    """
+    cfg = ViewConfig() if cfg is None else cfg
+    v = candidate_views(key, scene, n * oversample, cfg)
     ok = feasible(v, scene, state, cfg)
     order = jnp.argsort(~ok, stable=True)[:n]
     return v[order], ok[order]

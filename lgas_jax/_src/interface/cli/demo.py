@@ -175,7 +175,7 @@ def run(args) -> int:
     for s in range(int(rec.n_steps)):
         vi, removed = int(res.step_view[s]), int(res.removed[s])
         view = np.asarray(res.views[vi])
-        r = render(scene.with_active(rec.step_active[s]), view, cfg.cam)
+        r = render(res.scene_at(s), view, cfg.cam)
         img = np.asarray(r.rgb)
         depths.append(r.depth)
         name = f"images/I{s + 1:02d}.png"
@@ -196,7 +196,13 @@ def run(args) -> int:
     _say(f"{verdict}: {100 * res.final_coverage:.1f}% of the ROI observed (c_max "
          f"{100 * cfg.c_max:.0f}%) with {res.unique_viewpoints} viewpoint(s) and "
          f"{res.objects_moved} removal(s) of {res.distinct_objects_moved} distinct object(s), "
-         f"each put back; modelled robot time {res.robot_seconds:.1f} s")
+         f"each put back; robot time (planned motions) {res.robot_seconds:.1f} s"
+         + (f"; {res.robot_breakdown['failed']} motion(s) could not be planned"
+            if res.robot_breakdown.get("failed") else "")
+         + (f"; {res.grasp_skipped} object(s) skipped: the arm could not grasp them"
+            if res.grasp_skipped else ""))
+    if res.note:
+        _say(f"  note: {res.note}")
 
     files.update(images_sheet="images.png", coverage_plot="coverage.png",
                  scene_figure="scene3d.png", scene_glb="scene.glb", summary="summary.json")

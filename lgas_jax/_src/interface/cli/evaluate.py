@@ -51,6 +51,9 @@ def add_args(p) -> None:
     p.add_argument("--staging", type=int, default=None,
                    help="objects the staging area holds, i.e. most removals per viewpoint "
                         "(default: 3; 0 = unlimited)")
+    p.add_argument("--relocation", choices=("shelf", "staging"), default=None,
+                   help="where removed objects go: a free spot on the shelf board outside the "
+                        "ROI (default: shelf) or a staging area outside the shelf")
     p.add_argument("--compile-workers", type=int, default=None,
                    help="threads compiling the methods' programs at the start (default: one "
                         "per program up to the CPU count; 1 = one after the other)")
@@ -89,6 +92,8 @@ def config_from_args(args) -> SensingConfig:
         if args.staging < 0:
             raise ValueError(f"--staging must be >= 0, got {args.staging}")
         cfg = cfg.replace(max_removals_per_view=args.staging or None)
+    if getattr(args, "relocation", None) is not None:
+        cfg = cfg.replace(relocation=args.relocation)
     if args.width is not None or args.height is not None:
         cfg = cfg.replace(cam=CameraConfig(width=args.width or cfg.cam.width,
                                            height=args.height or cfg.cam.height))

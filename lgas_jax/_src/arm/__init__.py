@@ -1,0 +1,1 @@
+"""The robot arm: kinematics, inverse kinematics for viewpoints, collision, feasibility."""

@@ -1,0 +1,198 @@
+"""The robot arm: a Franka Emika Panda with an in-hand RGB-D camera, from published parameters.
+
+Kinematics: Franka's modified (Craig) Denavit-Hartenberg table (Franka Control Interface docs,
+"Robot and interface specifications"; the same frames as MuJoCo Menagerie's ``panda.xml``): the
+transform from link i-1 to link i is RotX(alpha) TransX(a) RotZ(q_i) TransZ(d). Limits are
+Franka's published joint position, speed and acceleration limits for the Panda (FE-3).
+
+The camera (a RealSense D435-class RGB-D sensor) sits on the hand, 5.5 cm off the gripper axis,
+looking along it; its frame is OpenCV (x right, y down, z forward), the frame of the existing
+``CameraConfig``. With the hand pointing into the shelf and the camera above the fingers, image
+"down" is world down: that pose is the roll-free look-at of ``camera.look_at_rotation``.
+
+Collision geometry is one capsule table (``CAPSULES``, in link frames) read by the MJCF writer
+and by the JAX collision test, so both see the same shapes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from flax import struct
+
+from lgas_jax._src.geometry.camera import CameraConfig
+from lgas_jax._src.runtime.checks import check_int, check_number
+
+# (a, d, alpha) of joints 1..7 and of the flange, modified DH, metres / radians
+DH = (
+    (0.0, 0.333, 0.0),
+    (0.0, 0.0, -math.pi / 2),
+    (0.0, 0.316, math.pi / 2),
+    (0.0825, 0.0, math.pi / 2),
+    (-0.0825, 0.384, -math.pi / 2),
+    (0.0, 0.0, math.pi / 2),
+    (0.088, 0.0, math.pi / 2),
+)
+FLANGE_D = 0.107  # flange frame: TransZ(0.107) from link 7
+Q_LOWER = (-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973)
+Q_UPPER = (2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973)
+QD_MAX = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)  # rad/s
+QDD_MAX = (15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0)  # rad/s^2
+NUM_JOINTS = 7
+JOINT_NAMES = tuple(f"joint{i}" for i in range(1, 8))
+# Franka's "ready" pose (hand pointing down in front of the robot)
+Q_READY = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
+
+# The hand frame is the flange turned -45 degrees about its z (as on the real robot)
+HAND_YAW = -math.pi / 4
+# Camera pose in the hand frame: optical centre, and the OpenCV axes (x right, y down,
+# z forward) as columns: x along the hand's y, y toward the gripper axis, z along the gripper
+CAMERA_POS = (0.055, 0.0, 0.05)
+CAMERA_ROT = ((0.0, -1.0, 0.0),
+              (1.0, 0.0, 0.0),
+              (0.0, 0.0, 1.0))
+CAMERA_NAME = "wrist_cam"
+
+# Collision capsules: (body, p1, p2, radius) in the body's frame. Bodies: 0 = base (fixed),
+# 1..7 = links, 8 = hand (fingers and camera housing included).
+BODY_NAMES = ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand")
+CAPSULES = (
+    (0, (-0.05, 0.0, 0.07), (0.0, 0.0, 0.07), 0.075),
+    (1, (0.0, 0.0, -0.19), (0.0, 0.0, -0.06), 0.065),
+    (2, (0.0, 0.0, -0.06), (0.0, 0.0, 0.06), 0.065),
+    (2, (0.0, -0.05, 0.0), (0.0, -0.20, 0.0), 0.06),
+    (3, (0.0, 0.0, -0.12), (0.0, 0.0, 0.0), 0.06),
+    (3, (0.0, 0.0, 0.0), (0.0825, 0.0, 0.0), 0.055),
+    (4, (0.0, 0.0, -0.055), (0.0, 0.0, 0.055), 0.06),
+    (4, (0.0, 0.0, 0.0), (-0.0825, 0.09, 0.0), 0.055),
+    (5, (0.0, 0.0, -0.30), (0.0, 0.0, -0.17), 0.06),
+    (5, (0.0, 0.07, -0.16), (0.0, 0.08, 0.0), 0.04),
+    (6, (0.0, 0.0, -0.04), (0.0, 0.0, 0.02), 0.055),
+    (7, (0.0, 0.0, -0.04), (0.0, 0.0, 0.08), 0.05),
+    (8, (0.0, -0.07, 0.03), (0.0, 0.07, 0.03), 0.035),   # hand
+    (8, (0.0, -0.03, 0.08), (0.0, 0.03, 0.08), 0.02),    # fingers
+    (8, (0.055, -0.035, 0.035), (0.055, 0.035, 0.035), 0.015),  # camera housing
+)
+# Self-collision is tested between capsules of bodies at least this many links apart (nearer
+# pairs touch by construction at the joints, as Franka's own self-collision model filters them)
+SELF_GAP = 3
+
+
+@struct.dataclass
+class IKConfig:
+    """Static settings of the viewpoint IK (``arm.view_ik``).
+
+    restarts: start postures per view (the forward-looking seeds first, then random ones);
+    iterations: damped least-squares steps from each; tol_pos (m), tol_deg: how close the
+    camera centre and optical axis must come; probe_spacing (m): distance between the points
+    of the belief collision test along each capsule.
+    """
+
+    restarts: int = struct.field(pytree_node=False, default=8)
+    iterations: int = struct.field(pytree_node=False, default=30)
+    tol_pos: float = struct.field(pytree_node=False, default=0.005)
+    tol_deg: float = struct.field(pytree_node=False, default=1.0)
+    probe_spacing: float = struct.field(pytree_node=False, default=0.03)
+
+    def __post_init__(self):
+        check_int("IKConfig", "restarts", self.restarts, 1, 1024)
+        check_int("IKConfig", "iterations", self.iterations, 1, 10_000)
+        for name in ("tol_pos", "tol_deg", "probe_spacing"):
+            check_number("IKConfig", name, getattr(self, name), 0.0, lo_open=True)
+
+
+def self_pairs():
+    """Index pairs (i, j), i < j, of CAPSULES that are tested against each other."""
+    return tuple((i, j) for i in range(len(CAPSULES)) for j in range(i + 1, len(CAPSULES))
+                 if CAPSULES[j][0] - CAPSULES[i][0] >= SELF_GAP)
+
+
+def _f(x) -> str:
+    return " ".join(f"{float(v):.9g}" for v in np.ravel(x))
+
+
+def _quat_x(alpha: float):
+    return (math.cos(alpha / 2), math.sin(alpha / 2), 0.0, 0.0)
+
+
+def link_offset(i: int):
+    """Body frame of link i+1 in link i's: (pos (3,), quat wxyz (4,)) of its joint-zero pose.
+
+    Modified DH: RotX(alpha) TransX(a) RotZ(q) TransZ(d); RotZ and TransZ commute, and RotX
+    leaves x fixed, so the body sits at (a, 0, 0) + RotX(alpha) (0, 0, d), turned RotX(alpha),
+    and its joint turns about its own z axis at its origin.
+    """
+    a, d, alpha = DH[i]
+    return ((a, -d * math.sin(alpha), d * math.cos(alpha)),
+            (math.cos(alpha / 2), math.sin(alpha / 2), 0.0, 0.0))
+
+
+def arm_body_xml(cam: CameraConfig | None = None, indent: str = "    ") -> list[str]:
+    """MJCF lines of the arm's body tree (to go inside <worldbody>), base at the origin."""
+    cam = CameraConfig() if cam is None else cam
+    fovy = math.degrees(2 * math.atan((cam.height / 2) / cam.fy))
+    geoms = {b: [] for b in range(len(BODY_NAMES))}
+    for k, (b, p1, p2, r) in enumerate(CAPSULES):
+        geoms[b].append(f'<geom name="arm_c{k}" class="arm" type="capsule" '
+                        f'fromto="{_f(p1)} {_f(p2)}" size="{r:.9g}"/>')
+    lines = [f'{indent}<body name="{BODY_NAMES[0]}" pos="0 0 0">']
+    lines += [f"{indent}  {g}" for g in geoms[0]]
+    for i in range(NUM_JOINTS):
+        pad = indent + "  " * (i + 1)
+        pos, quat = link_offset(i)
+        lines.append(f'{pad}<body name="{BODY_NAMES[i + 1]}" pos="{_f(pos)}" quat="{_f(quat)}" '
+                     'gravcomp="1">')
+        lines.append(f'{pad}  <joint name="{JOINT_NAMES[i]}" class="arm" '
+                     f'range="{Q_LOWER[i]:.9g} {Q_UPPER[i]:.9g}"/>')
+        lines += [f"{pad}  {g}" for g in geoms[i + 1]]
+    pad = indent + "  " * (NUM_JOINTS + 1)
+    c, s = math.cos(HAND_YAW / 2), math.sin(HAND_YAW / 2)
+    rot = np.asarray(CAMERA_ROT)
+    # MuJoCo cameras look along their -z with y up: x as OpenCV's, y the opposite of OpenCV's
+    xyaxes = np.concatenate([rot[:, 0], -rot[:, 1]])
+    lines += [f'{pad}<body name="{BODY_NAMES[8]}" pos="0 0 {FLANGE_D:.9g}" '
+              f'quat="{_f((c, 0.0, 0.0, s))}" gravcomp="1">']
+    lines += [f"{pad}  {g}" for g in geoms[8]]
+    # the same frame as a site in the OpenCV convention (z forward), for IK libraries (mink)
+    lines += [f'{pad}  <camera name="{CAMERA_NAME}" pos="{_f(CAMERA_POS)}" '
+              f'xyaxes="{_f(xyaxes)}" fovy="{fovy:.9g}"/>',
+              f'{pad}  <site name="{CAMERA_NAME}_opencv" pos="{_f(CAMERA_POS)}" '
+              f'xyaxes="{_f(np.concatenate([rot[:, 0], rot[:, 1]]))}" size="0.005"/>',
+              f"{pad}</body>"]
+    for i in range(NUM_JOINTS, -1, -1):
+        lines.append(f"{indent + '  ' * i}</body>")
+    return lines
+
+
+# joint ranges are in radians; MuJoCo's compiler reads angles as degrees unless told
+COMPILER_XML = '  <compiler angle="radian" autolimits="true"/>'
+
+
+def arm_default_xml() -> list[str]:
+    """The MJCF <default> class ``arm``: hinge joints about z, damped; capsules that collide
+    with the scene (contype 2 / conaffinity 1 against the scene's 1 / 1) but not with each
+    other -- self-collision is the <exclude>-filtered set below."""
+    return ['    <default class="arm">',
+            '      <joint type="hinge" axis="0 0 1" damping="10" armature="0.1"/>',
+            '      <geom contype="2" conaffinity="1" density="500" rgba="0.92 0.92 0.95 1"'
+            ' group="2"/>',
+            '    </default>']
+
+
+def arm_contact_xml() -> list[str]:
+    """MJCF <contact> lines: the self-collision pairs of ``self_pairs`` (arm geoms do not
+    collide with each other through contype/conaffinity, so each tested pair is explicit)."""
+    lines = ['  <contact>']
+    lines += [f'    <pair geom1="arm_c{i}" geom2="arm_c{j}"/>' for i, j in self_pairs()]
+    lines.append('  </contact>')
+    return lines
+
+
+def arm_mjcf(cam: CameraConfig | None = None) -> str:
+    """MJCF text of the arm alone (no scene), base at the world origin."""
+    return "\n".join(['<mujoco model="lgas_panda">', COMPILER_XML,
+                      '  <asset><material name="default_mat" rgba="1 1 1 1"/></asset>',
+                      '  <default>', *arm_default_xml(), '  </default>',
+                      '  <worldbody>', *arm_body_xml(cam), '  </worldbody>',
+                      *arm_contact_xml(), '</mujoco>'])

@@ -76,6 +76,22 @@ def test_view_ik_round_trip():
     assert np.all((np.asarray(sol) >= LO - 1e-6) & (np.asarray(sol) <= HI + 1e-6))
 
 
+def test_wrist_reach_is_necessary():
+    """Every view the arm can take (arm_forward of random q, a fresh sample of the joint
+    limits) passes the search's cheap reach condition; views beyond it do not."""
+    from lgas_jax._src.sensing.views import wrist_in_reach
+
+    t = np.asarray(lg.arm_forward(_random_q(20000, seed=5)))
+    views = np.concatenate([t[:, :3, 3], t[:, :3, 3] + 0.3 * t[:, :3, 2]], 1)
+    assert np.asarray(wrist_in_reach(jnp.asarray(views))).all()
+    far = views + np.asarray([1.2, 0.0, 0.0, 1.2, 0.0, 0.0], np.float32)  # beyond 0.875 + 0.333
+    reach = np.asarray(wrist_in_reach(jnp.asarray(far)))
+    w = far[:, :3] - am.WRIST_AXIS_OFFSET * t[:, :3, 2]
+    np.testing.assert_array_equal(reach, np.linalg.norm(w - np.asarray(am.SHOULDER), axis=1)
+                                  <= am.WRIST_REACH)
+    assert not reach.all()
+
+
 def _near_shelf_q(scene, n):
     """Random configurations with the hand near the shelf opening or inside it."""
     q = _random_q(20 * n, seed=2)

@@ -158,7 +158,7 @@ def test_robot_seconds_from_planned_motions(world):
     qv, ok = (np.asarray(a) for a in view_ik(jax.random.PRNGKey(1), v0[None], scene))
     assert ok[0]
     m = RobotTimeModel(capture_s=1.0, grasp_s=2.0, release_s=0.5)
-    t = robot_seconds(scene, qv[0], [qv[0]], [[(k, q[k, 0], q[k, 1])]], m)
+    t = robot_seconds(scene, qv[0], [qv[0]], [[(k, q[k, 0], q[k, 1], None)]], m)
     plans = t["plans"]
     assert len(plans) == 1 + 5 + 4 and t["failed"] == 0
     assert t["capture"] == pytest.approx(2 * 1.0) and t["gripper"] == pytest.approx(2 * 2.5)
@@ -166,6 +166,21 @@ def test_robot_seconds_from_planned_motions(world):
     assert t["move"] + t["pick_place"] + t["restore"] == pytest.approx(moves)
     assert t["total"] == pytest.approx(moves + 2.0 + 5.0)
     assert t["pick_place"] > 0 and t["restore"] > 0
+    # relocated on the board (here: set down where it stood): carry, set down, leave, and
+    # on restore fetch, pick up, lift, carry back -- no staging move
+    from lgas_jax._src.arm.motion import ArmScene
+
+    arm = ArmScene(scene)
+    place = (np.asarray(scene.obj_pos[k]) + [0.0, 0.0, 0.0], q[k, 0], q[k, 1])
+    t3 = robot_seconds(scene, qv[0], [qv[0]], [[(k, q[k, 0], q[k, 1], place)]], m, arm=arm)
+    labels = [p["label"] for p in t3["plans"]]
+    assert len(labels) == 1 + 7 + 6 and t3["failed"] == 0, labels
+    assert any("set down" in x for x in labels) and any("pick up" in x for x in labels)
+    assert t3["gripper"] == pytest.approx(2 * 2.5)
+    adr = arm.object_qadr[k]  # the object is back where it stood
+    np.testing.assert_allclose(arm.data.qpos[adr:adr + 3], np.asarray(scene.obj_pos[k]), atol=1e-6)
+    with pytest.raises(ValueError, match="not in this scene's model"):
+        arm.move_object(10 ** 6, (0.0, 0.0, 0.0))
     # a viewpoint without IK is a reported failure, not a silent zero
     t2 = robot_seconds(scene, qv[0], [None], [[]], ROBOT)
     assert t2["failed"] == 1 and t2["plans"][0]["status"] == "no configuration"

@@ -284,15 +284,19 @@ def _blocker_scene():
     return sc.with_active(np.isin(np.arange(len(objects)), used)), used[0], used[1]
 
 
-def test_vb_removal_beats_random_removal_on_a_blocker_scene(episodes):
+def test_vb_removal_beats_random_removal_on_a_blocker_scene():
+    """The removal policies themselves, objects carried out of the shelf: the 60 cm wide
+    blocker has no observed-free spot on this board to be relocated to."""
     sc, anchor, blocker = _blocker_scene()
     roi = lg.roi_for(sc, anchor, "behind", GRID)
     scorer = Scorer(kind="oracle")
+    cfg = CFG.replace(relocation="staging")
+    calls = []
 
     def run(policy, seed):
         args = episode_args(jax.random.PRNGKey(seed), sc, roi.box, roi.mask, {}, policy)
-        exe, compile_s = compiled_episode(False, scorer, CFG, args)
-        assert compile_s == 0.0  # shares the "Oracle" compile of the episodes fixture
+        exe, compile_s = compiled_episode(False, scorer, cfg, args)
+        calls.append(compile_s)
         return jax.device_get(exe(*args))
 
     vb = run(POLICIES.index("VB"), 0)
@@ -307,6 +311,7 @@ def test_vb_removal_beats_random_removal_on_a_blocker_scene(episodes):
     # over the seeds: removing the blocker frees much more of the ROI than a random pick
     assert after_one(vb) > np.mean([after_one(r) for r in rb]) + 0.02
     assert any(int(r.step_removed[1]) != blocker for r in rb)
+    assert all(c == 0.0 for c in calls[1:])  # VB, RB: one compiled episode (policy is data)
 
 
 def test_select_object_policies():

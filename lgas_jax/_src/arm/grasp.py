@@ -52,8 +52,11 @@ _FLIP = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 class GraspConfig:
     """Static sizes of the grasp test (m).
 
-    max_opening: the hand's finger stroke (Panda: 0.08); finger_depth: how far the fingertip
-    centre may go past the near face or below the top; finger_clearance: least height of a front
+    max_opening: the gripper's finger stroke: 0.14 by default, a long-stroke parallel gripper
+    (the class of a Robotiq 2F-140) that holds most of the catalog's large objects (the
+    Franka Hand's 0.08 holds the small ones and few large ones); the hand's collision
+    capsules are the Franka Hand's either way; finger_depth: how far the fingertip centre
+    may go past the near face or below the top; finger_clearance: least height of a front
     grasp's fingertip centre above the shelf floor; retreat: pre-grasp stand-off along the
     approach; lift: how high a front-grasped object is raised to slide out; hand_height: room
     the hand needs above a top-grasped object (fingertip centre to the top of the hand + margin);
@@ -62,7 +65,7 @@ class GraspConfig:
     (module doc); restarts, iterations: of the grasp IK.
     """
 
-    max_opening: float = struct.field(pytree_node=False, default=0.08)
+    max_opening: float = struct.field(pytree_node=False, default=0.14)
     finger_depth: float = struct.field(pytree_node=False, default=0.03)
     finger_clearance: float = struct.field(pytree_node=False, default=0.025)
     retreat: float = struct.field(pytree_node=False, default=0.08)
@@ -142,7 +145,13 @@ def grasp_poses(scene: Scene, cfg: GraspConfig | None = None):
     # fingertip centres
     ha = half_extent(types, scene.obj_size, rot, a_front)
     tcp_f = p + a_front * (jnp.minimum(ha, cfg.finger_depth) - ha)[:, None]
-    tcp_f = tcp_f.at[:, 2].set(jnp.maximum(p[:, 2], scene.shelf_lo[2] + cfg.finger_clearance))
+    # grasp height: as near the middle of the shelf's height as the object allows (the
+    # forearm and hand, 10-12 cm thick, then clear the floor and the ceiling best), between
+    # finger_clearance above the floor and ``finger_depth`` below the object's top
+    mid = 0.5 * (scene.shelf_lo[2] + scene.shelf_hi[2])
+    z_lo = jnp.maximum(p[:, 2] - hz + 0.0, scene.shelf_lo[2] + cfg.finger_clearance)
+    z_hi = top_z - jnp.minimum(hz, cfg.finger_depth)
+    tcp_f = tcp_f.at[:, 2].set(jnp.clip(mid, z_lo, jnp.maximum(z_lo, z_hi)))
     tcp_t = jnp.concatenate([p[:, :2], (top_z - jnp.minimum(hz, cfg.finger_depth))[:, None]], 1)
     fits_f = ((2 * half_extent(types, scene.obj_size, rot, c_front) <= cfg.max_opening)
               & (tcp_f[:, 2] <= top_z - 0.005))

@@ -147,6 +147,11 @@ class ArmScene:
             name = m.geom(g).name
             if name.startswith("obj_"):
                 self.object_geoms.setdefault(int(name[4:]), []).append(g)
+        self.object_qadr = {}
+        for k in self.object_geoms:
+            b = m.geom_bodyid[self.object_geoms[k][0]]
+            if m.body_jntnum[b]:
+                self.object_qadr[k] = int(m.jnt_qposadr[m.body_jntadr[b]])
         self.lipschitz = self._lipschitz(jids)
         self.checks = 0
 
@@ -178,6 +183,14 @@ class ArmScene:
             for g in self.object_geoms.get(int(k), []):
                 m.geom_contype[g] = 0
                 m.geom_conaffinity[g] = 0
+
+    def move_object(self, slot: int, pos) -> None:
+        """Put object ``slot`` (present in the model) at world centre ``pos`` (3,), its
+        orientation kept: the collision checks see it there from now on."""
+        adr = self.object_qadr.get(int(slot))
+        if adr is None:
+            raise ValueError(f"object slot {slot} is not in this scene's model (inactive?)")
+        self.data.qpos[adr:adr + 3] = np.asarray(pos, np.float64)
 
     def clearance(self, q, margin: float) -> float:
         """Smallest distance (m) of an arm geom to another geom, capped at ``margin``

@@ -7,10 +7,14 @@ gripper actions and the image captures are constants (``RobotTimeModel``). The m
 
 * camera moves: from v0's configuration to each planned viewpoint's, in order (``view_ik``);
 * each removal (pick and place): viewpoint -> pre-grasp -> grasp, close the gripper, back to
-  the pre-grasp and on to the staging configuration beside the robot (``stage_q``, outside any
-  shelf), open, back to the viewpoint and capture again (Alg. 2 line 14);
-* each restore after a removal phase (line 17), last removed first: -> staging, close ->
-  pre-grasp -> grasp (the object's old place), open -> pre-grasp.
+  the pre-grasp, then to the place the episode chose on the board (relocation "shelf": its
+  pre-place and place configurations, ``EpisodeRecord.step_place_q``), open, back to the
+  pre-place -- or, for a staged object, to the staging configuration beside the robot
+  (``stage_q``, outside any shelf), open -- and back to the viewpoint to capture again (Alg. 2
+  line 14); a relocated object stands at its new place in the checks from then on;
+* each restore after a removal phase (line 17), last removed first: -> pre-place -> place (or
+  -> staging), close -> pre-place -> pre-grasp -> grasp (the object's old place), open ->
+  pre-grasp.
 
 The grasp of a removed object is the one the episode chose (``EpisodeRecord.step_grasp``). The
 object in the hand -- carried, or between the fingers while they approach, close, open and
@@ -107,8 +111,9 @@ def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, a
 
     q_v0 (7,): the overview's configuration; q_views: one (7,) per planned viewpoint in
     visiting order (None where no IK was found); phases: per viewpoint, the removals made there
-    in order, each (slot, q_pre (7,), q_grasp (7,)), the q None where no grasp was found. arm:
-    an ``ArmScene`` of ``scene`` to reuse.
+    in order, each (slot, q_pre (7,), q_grasp (7,), place), the q None where no grasp was
+    found, place None (staged) or (pos (3,) the object's new centre, q_pre_place (7,),
+    q_place (7,)). arm: an ``ArmScene`` of ``scene`` to reuse.
     Returns {"move", "pick_place", "restore", "capture", "gripper", "total" (s), "failed"
     (motions not planned), "plans" (each motion: label, status, seconds, ok)}.
     """
@@ -121,32 +126,55 @@ def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, a
     arm = ArmScene(scene) if arm is None else arm
     t = _Timer(arm, m)
     stage = np.asarray(m.stage_q, np.float64)
+    origin = np.asarray(scene.obj_pos, np.float64)
     q = None if q_v0 is None else np.asarray(q_v0, np.float64)
     for i, (qv, removals) in enumerate(zip(q_views, phases)):
         qv = None if qv is None else np.asarray(qv, np.float64)
         t.move("move", f"view {i}", q, qv)
         q = qv if qv is not None else q
         t.const("capture", m.capture_s)
-        away = []
-        for slot, pre, grasp in removals:
+        away = []  # staged objects: out of the shelf, out of the checks
+        for slot, pre, grasp, place in removals:
+            held = away + [slot]
             t.move("pick_place", f"view {i}: to object {slot}", q, pre, away)
-            t.move("pick_place", f"view {i}: approach {slot}", pre, grasp, away + [slot])
+            t.move("pick_place", f"view {i}: approach {slot}", pre, grasp, held)
             t.const("gripper", m.grasp_s)
-            t.move("pick_place", f"view {i}: retreat {slot}", grasp, pre, away + [slot])
-            t.move("pick_place", f"view {i}: carry {slot}", pre, stage, away + [slot])
-            t.const("gripper", m.release_s)
-            away.append(slot)
-            t.move("pick_place", f"view {i}: back to view", stage, q, away)
+            t.move("pick_place", f"view {i}: retreat {slot}", grasp, pre, held)
+            if place is None:
+                t.move("pick_place", f"view {i}: carry {slot}", pre, stage, held)
+                t.const("gripper", m.release_s)
+                away.append(slot)
+                last = stage
+            else:
+                pos, pre_place, at_place = place
+                t.move("pick_place", f"view {i}: carry {slot}", pre, pre_place, held)
+                t.move("pick_place", f"view {i}: set down {slot}", pre_place, at_place, held)
+                t.const("gripper", m.release_s)
+                arm.move_object(slot, pos)
+                t.move("pick_place", f"view {i}: leave {slot}", at_place, pre_place, held)
+                last = pre_place
+            t.move("pick_place", f"view {i}: back to view", last, q, away)
             t.const("capture", m.capture_s)
         cur = q
-        for slot, pre, grasp in reversed(removals):  # line 17: put every object back
-            away.remove(slot)
-            t.move("restore", f"view {i}: fetch {slot}", cur, stage, away + [slot])
-            t.const("gripper", m.grasp_s)
-            t.move("restore", f"view {i}: carry back {slot}", stage, pre, away + [slot])
-            t.move("restore", f"view {i}: place {slot}", pre, grasp, away + [slot])
+        for slot, pre, grasp, place in reversed(removals):  # line 17: put every object back
+            if place is None:
+                away.remove(slot)
+                held = away + [slot]
+                t.move("restore", f"view {i}: fetch {slot}", cur, stage, held)
+                t.const("gripper", m.grasp_s)
+                t.move("restore", f"view {i}: carry back {slot}", stage, pre, held)
+            else:
+                pos, pre_place, at_place = place
+                held = away + [slot]
+                t.move("restore", f"view {i}: fetch {slot}", cur, pre_place, away)
+                t.move("restore", f"view {i}: pick up {slot}", pre_place, at_place, held)
+                t.const("gripper", m.grasp_s)
+                t.move("restore", f"view {i}: lift {slot}", at_place, pre_place, held)
+                t.move("restore", f"view {i}: carry back {slot}", pre_place, pre, held)
+            t.move("restore", f"view {i}: place {slot}", pre, grasp, held)
             t.const("gripper", m.release_s)
-            t.move("restore", f"view {i}: leave {slot}", grasp, pre, away + [slot])
+            arm.move_object(slot, origin[slot])
+            t.move("restore", f"view {i}: leave {slot}", grasp, pre, held)
             cur = pre if pre is not None else cur
         q = cur
     out = dict(t.parts)
@@ -176,6 +204,9 @@ def episode_motions(scene, rec, v0, key=None):
     collision-free posture). A removal's grasp is the record's ``step_grasp``; a record made
     without the arm in the loop (SensingConfig.grasp None) has none, and the grasp is then
     solved here with the objects present at that step (None where the arm cannot grasp it).
+    A relocated object's place is the record's ``step_place`` with ``step_place_q``; a record
+    without place configurations (staged objects, or no arm in the loop) times the staging
+    move instead.
     """
     import jax
     import jax.numpy as jnp
@@ -205,7 +236,10 @@ def episode_motions(scene, rec, v0, key=None):
             can, gq = graspable(grasps, scene, jnp.asarray(active))
             pre, grasp = ((np.asarray(gq[slot, 0], np.float64), np.asarray(gq[slot, 1],
                           np.float64)) if bool(can[slot]) else (None, None))
-        phases[int(rec.step_view[s])].append((slot, pre, grasp))
+        place_q = np.asarray(rec.step_place_q[s], np.float64)
+        place = ((np.asarray(rec.step_place[s], np.float64), place_q[0], place_q[1])
+                 if bool(np.asarray(rec.step_active[s])[slot]) and np.any(place_q) else None)
+        phases[int(rec.step_view[s])].append((slot, pre, grasp, place))
     return qs[0], qs[1:], phases
 
 

@@ -14,9 +14,10 @@ Choices Alg. 2 leaves open (documented once):
   (Alg. 2 line 1 read literally) and at least one viewpoint is planned. v0 is never counted as
   a viewpoint (the robot starts there).
 * Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
-  ``views.feasible`` on the current belief, and the arm's test (``arm.view_feasible``: view IK
-  finds a configuration collision-free on the belief) on every sample (or, with
-  ``ViewConfig.arm_in_search=False``, on the search's elites, best first); when no feasible view
+  ``views.feasible`` on the current belief (with the arm's necessary reach condition), and the
+  arm's test (``arm.view_feasible``: view IK finds a configuration collision-free on the belief)
+  on the search's elites, best first (or, with ``ViewConfig.arm_in_search``, on every
+  sample); when no feasible view
   is found the camera goes back to v0 (reachable on every sampled scene, tests/test_arm.py).
   Every iteration counts as one unique viewpoint.
 * Removal phase (lines 9-16): after each observation the per-object frame summary is computed
@@ -262,7 +263,7 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         """Lines 9, 15: the next object among those the arm can grasp now and (relocation
         "shelf") can put down somewhere; the others the policy would have taken are marked in
         rec.grasp_skipped / rec.place_refused. cur: the scene as it stands; moved (K,): objects
-        taken in this phase (not taken again). -> (slot, found, its grasp's joint angles (2, 7),
+        taken in this phase or futile here (not taken). -> (slot, found, its grasp's joint angles (2, 7),
         its Placement, rec)."""
         takeable = cur.active & ~moved
         if grasps is None:

@@ -54,6 +54,15 @@ CAMERA_ROT = ((0.0, -1.0, 0.0),
               (0.0, 0.0, 1.0))
 CAMERA_NAME = "wrist_cam"
 
+# A necessary condition of reach, cheap enough for every sample of a viewpoint search: the
+# point WRIST_AXIS_OFFSET behind the camera centre on its optical axis (roll-free, so a view
+# fixes it) stays within WRIST_REACH of the shoulder (joint 2, SHOULDER above the base) for
+# every configuration in the joint limits. The offset minimises that radius: its maximum over
+# 400,000 uniform configurations is 0.862 m (tests/test_arm.py samples it again), plus 1.3 cm.
+SHOULDER = (0.0, 0.0, 0.333)
+WRIST_AXIS_OFFSET = 0.16
+WRIST_REACH = 0.875
+
 # Collision capsules: (body, p1, p2, radius) in the body's frame. Bodies: 0 = base (fixed),
 # 1..7 = links, 8 = hand (fingers and camera housing included).
 BODY_NAMES = ("link0", "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand")

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lgas_jax._src.runtime.checks import check_choice, check_number, check_type, is_number
+from lgas_jax._src.scene import arm_model
 from lgas_jax._src.scene.arm_model import IKConfig
 from lgas_jax._src.sensing.voxels import FREE, VoxelState
 
@@ -34,12 +35,11 @@ class ViewConfig:
     reach_model: "arm" (a view is reachable when the arm's view IK finds a collision-free
     configuration, ``arm.view_feasible``) or "sphere" (the camera within ``reach`` of
     ``reach_origin``, the proxy kept for comparison); ik: the IK budget of that test per
-    candidate (restarts, iterations, tolerances); arm_in_search: True (default): the arm's
-    test runs on every sample inside the search, so the search moves toward views the arm can
-    take (about 3x the decision's time on a CPU, bench/arm.py); False: the search filters with
-    the cheap rule of ``feasible`` only and the arm's test picks the best of its elites the
-    arm can take (cheaper, but when the elites cluster where the arm cannot go, as on the
-    default scene's first decision, the plan falls back to v0);
+    candidate (restarts, iterations, tolerances); arm_in_search: False (default): the search
+    filters every sample with ``feasible``, whose reach test for "arm" is the necessary
+    condition ``wrist_in_reach``, and the arm's full test (view IK, collision on the belief)
+    picks the best of the search's elites the arm can take; True: the full test runs on every
+    sample inside the search (about 3x the decision's time on a CPU, bench/arm.py);
     reach: arm-reach radius (m) around reach_origin (the shoulder of a Franka-like arm,
     0.333 m above the base), used by reach_model "sphere"; standoff: how far in front of the
     opening the camera may go (m);
@@ -52,7 +52,7 @@ class ViewConfig:
 
     reach_model: str = struct.field(pytree_node=False, default="arm")
     ik: IKConfig = struct.field(pytree_node=False, default=SEARCH_IK)
-    arm_in_search: bool = struct.field(pytree_node=False, default=True)
+    arm_in_search: bool = struct.field(pytree_node=False, default=False)
     reach: float = struct.field(pytree_node=False, default=0.85)
     reach_origin: tuple = struct.field(pytree_node=False, default=(0.0, 0.0, 0.333))
     standoff: float = struct.field(pytree_node=False, default=0.45)
@@ -103,11 +103,22 @@ def feasible(views, scene, state: VoxelState, cfg: ViewConfig | None = None):
     in_front = in_yz & (p[..., 0] <= lo[0]) & (p[..., 0] >= lo[0] - cfg.standoff)
     inside = _in_free_space(p, state)
     f_in = jnp.all((f > lo) & (f < hi), -1)
-    reach = jnp.linalg.norm(p - jnp.asarray(cfg.reach_origin), axis=-1) <= cfg.reach
-    if cfg.reach_model != "sphere":
-        reach = True
+    if cfg.reach_model == "sphere":
+        reach = jnp.linalg.norm(p - jnp.asarray(cfg.reach_origin), axis=-1) <= cfg.reach
+    else:
+        reach = wrist_in_reach(views)
     far_enough = jnp.linalg.norm(f - p, axis=-1) >= cfg.min_range
     return (in_front | inside) & f_in & reach & far_enough
+
+
+def wrist_in_reach(views):
+    """(B, 6) -> (B,) bool: the arm's necessary reach condition (``arm_model.WRIST_REACH``):
+    the point ``WRIST_AXIS_OFFSET`` behind the camera on its optical axis near the shoulder."""
+    p, f = views[..., :3], views[..., 3:]
+    d = f - p
+    u = d / jnp.maximum(jnp.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+    w = p - arm_model.WRIST_AXIS_OFFSET * u
+    return jnp.linalg.norm(w - jnp.asarray(arm_model.SHOULDER), axis=-1) <= arm_model.WRIST_REACH
 
 
 def _in_free_space(p, state: VoxelState):

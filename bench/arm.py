@@ -13,7 +13,11 @@ Measured in one run, compile apart (common.timeit), on this machine:
 * ``decision``: one GMM-MPC decision with ROI-ScoreNet on the default scene after the
   overview, reach_model "sphere" (no arm) against "arm" (the arm's test on the elites) and
   "arm" with arm_in_search (the test on every sample); the arm's share of a decision, and
-  the arm's test alone on the K elites.
+  the arm's test alone on the K elites; over --fallback-scenes sampled scenes (an ROI from
+  a generated prompt, after the overview), how often each variant finds no view the arm
+  can take (the camera then goes back to v0), the scorer's value of the chosen view, and the
+  mean decision time there (the default "arm" searches again with the full test when none of
+  its elites is reachable).
 
 Run: python bench/arm.py [--batch 1000] [--ref 30] [--parts decision,ik,kinematics]
 """
@@ -140,7 +144,7 @@ def ik(n, n_ref, repeats):
                 speedup=(n / ours["median_s"]) / (n_ref / mink_s))
 
 
-def decision(repeats):
+def decision(repeats, fallback_scenes=8):
     net, variables = load_scorenet("roi")
     scorer = Scorer(kind="roi", net=net)
     scene = lg.default_scene()
@@ -161,6 +165,31 @@ def decision(repeats):
         v, s = f(key, scene, state, roi.mask, variables)
         out[name]["view"] = np.asarray(v).round(4).tolist()
         out[name]["score"] = float(s)
+    fall = {}
+    for name in ("sphere", "arm", "arm_in_search"):
+        cfg = base.replace(views=variants[name])
+        f = jax.jit(functools.partial(plan_viewpoint, scorer=scorer, cfg=cfg))
+        fell, scores, secs = 0, [], []
+        block(f(key, scene, state, roi.mask, variables))  # compiled before the timed calls
+        for i in range(fallback_scenes):
+            sc = lg.sample_scene(jax.random.PRNGKey(1000 + i))
+            _, sl, dr = lg.make_prompt(jax.random.PRNGKey(i), sc, grid=base.grid)
+            r_i = lg.roi_for(sc, sl, dr, base.grid)
+            st = lg.init_grid(sc, base.grid)
+            _, st = lg.observe(sc, st, lg.initial_viewpoint(sc, base.views), base.cam)
+            t0 = time.perf_counter()
+            _, s_i = block(f(key, sc, st, r_i.mask, variables))
+            secs.append(time.perf_counter() - t0)
+            fell += not np.isfinite(float(s_i))
+            scores.append(float(s_i) if np.isfinite(float(s_i)) else float("nan"))
+        fall[name] = dict(scenes=fallback_scenes, back_to_v0=fell,
+                          mean_decision_s=float(np.mean(secs)),
+                          mean_score=float(np.nanmean(scores)) if fell < fallback_scenes
+                          else float("nan"))
+    out["fallback"] = fall
+    # the arm's share of a decision, averaged over the scenes (retries included)
+    out["arm_share_over_scenes"] = 1.0 - (fall["sphere"]["mean_decision_s"]
+                                          / fall["arm"]["mean_decision_s"])
     k = base.mpc.num_elites
     elites, _ = lg.sample_feasible_views(jax.random.PRNGKey(2), scene, state, k, base.views)
     test = jax.jit(lambda e: view_feasible(key, e, scene, state, base.views))
@@ -177,9 +206,11 @@ def main():
     p.add_argument("--ref", type=int, default=30, help="targets mink solves one by one")
     p.add_argument("--configs", type=int, default=3500, help="configurations for kinematics")
     p.add_argument("--parts", default="decision,ik,kinematics", help="comma-separated parts")
+    p.add_argument("--fallback-scenes", type=int, default=8,
+                   help="sampled scenes on which the decision variants are run once")
     args = p.parse_args()
     result = dict(benchmark="arm", note="compare numbers within one run only")
-    for name, part in (("decision", lambda: decision(args.repeats)),
+    for name, part in (("decision", lambda: decision(args.repeats, args.fallback_scenes)),
                        ("ik", lambda: ik(args.batch, args.ref, args.repeats)),
                        ("kinematics", lambda: kinematics(args.configs, args.repeats))):
         if name not in args.parts.split(","):

@@ -16,8 +16,9 @@ Choices Alg. 2 leaves open (documented once):
 * Each iteration plans v^t with GMM-MPC over the search box (``views.search_bounds``) with
   ``views.feasible`` on the current belief (with the arm's necessary reach condition), and the
   arm's test (``arm.view_feasible``: view IK finds a configuration collision-free on the belief)
-  on the search's elites, best first (or, with ``ViewConfig.arm_in_search``, on every
-  sample); when no feasible view
+  on the search's elites, best first; when the arm can take none of them, the search runs
+  again with that test on every sample (as it always does with ``ViewConfig.arm_in_search``);
+  when no feasible view
   is found the camera goes back to v0 (reachable on every sampled scene, tests/test_arm.py).
   Every iteration counts as one unique viewpoint.
 * Removal phase (lines 9-16): after each observation the per-object frame summary is computed
@@ -197,22 +198,33 @@ def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Sco
     k_arm = jax.random.fold_in(key, 1)
     arm = cfg.views.reach_model == "arm"
 
-    def feas(views):
-        if arm and cfg.views.arm_in_search:
-            ok = view_feasible(k_arm, views, scene, state, cfg.views)
-        else:
-            ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
-        if visited is None:
-            return ok
-        return ok & ~revisits(views, visited, n_visited, cfg)
+    def feas_with(full_arm_test):
+        def feas(views):
+            if full_arm_test:
+                ok = view_feasible(k_arm, views, scene, state, cfg.views)
+            else:
+                ok = feasible(views, scene=scene, state=state, cfg=cfg.views)
+            if visited is None:
+                return ok
+            return ok & ~revisits(views, visited, n_visited, cfg)
+        return feas
 
-    best, elites, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas)
-    if arm and not cfg.views.arm_in_search:  # the best elite the arm can take
+    def search(full_arm_test):
+        best, _, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas_with(full_arm_test))
+        return best, scores[0]
+
+    if arm and not cfg.views.arm_in_search:
+        # the cheap search, then the best of its elites the arm can take; when none is (the
+        # elites cluster where the arm cannot go), the search again with the full test inside
+        best, elites, scores = gmm_mpc(key, score_fn, lower, upper, mpc, feas_with(False))
         valid = jnp.isfinite(scores) & view_feasible(k_arm, elites, scene, state, cfg.views)
         i = jnp.argmax(valid)
-        best, scores = elites[i], jnp.where(valid[i], scores[i], -jnp.inf)[None]
-    ok = jnp.isfinite(scores[0])
-    return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), scores[0]
+        best, score = jax.lax.cond(valid[i], lambda: (elites[i], scores[i]),
+                                   lambda: search(True))
+    else:
+        best, score = search(arm and cfg.views.arm_in_search)
+    ok = jnp.isfinite(score)
+    return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), score
 
 
 def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,

@@ -25,7 +25,7 @@ from lgas_jax._src.sensing.voxels import FREE, VoxelState
 
 REACH_MODELS = ("arm", "sphere")
 # the planner's IK budget per candidate view (view_ik's default IKConfig is the thorough one)
-SEARCH_IK = IKConfig(restarts=2, iterations=15)
+SEARCH_IK = IKConfig(restarts=2, iterations=10)
 
 
 @struct.dataclass

@@ -32,7 +32,8 @@ GRID = lg.GridConfig(voxel=0.04)
 CAM = lg.CameraConfig(width=40, height=24)
 CFG = SensingConfig(
     c_max=0.95, max_views=2, max_removals_per_view=3, min_block_score=0.25, grid=GRID, cam=CAM,
-    cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8))
+    cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8),
+    relocation="shelf")  # the board only: every removal here is a relocation on the board
 
 
 def _penetrations(scene, arm_q=None, skip=()):
@@ -181,7 +182,7 @@ def test_no_free_space_means_no_placement(relocations):
 
 @pytest.fixture(scope="module")
 def episodes():
-    """Five seeded episodes of the Random method with relocation on the shelf (the default), on
+    """Five seeded episodes of the Random method with relocation on the board only, on
     scenes of 6-10 objects (with the paper's 10-20 and this small grid, few objects can be
     grasped and placed: so they would rarely exercise a relocation)."""
     assert CFG.relocation == "shelf"
@@ -267,6 +268,14 @@ def test_full_shelf_objects_stay_and_the_episode_ends():
     assert rec.place_refused.any()
     for s in range(len(res.removed)):
         np.testing.assert_array_equal(res.scene_at(s).obj_pos, sc.obj_pos)
+    # the default, "shelf_or_staging": with no spot on the board, objects leave the shelf
+    staged = run_episode(jax.random.PRNGKey(3), sc, roi, "Random",
+                         cfg=cfg.replace(relocation="shelf_or_staging"), images=False)
+    assert staged.objects_moved > 0
+    assert all(p["to"] is None for p in staged.placements)
+    assert staged.placement_failures == int(staged.record.place_tries) >= staged.objects_moved
+    for p in staged.placements:
+        assert not bool(staged.scene_at(p["step"]).active[p["slot"]])
 
 
 def test_bad_relocation_settings():

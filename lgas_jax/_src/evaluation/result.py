@@ -105,7 +105,7 @@ class EpisodeResult:
     @property
     def placements(self) -> list:
         """One dict per removal step: step (its index), view (viewpoint index), slot, and
-        where the object went -- ``to`` (3,) its new centre on the board (relocation "shelf")
+        where the object went -- ``to`` (3,) its new centre on the board
         or None (staged outside the shelf) -- with ``from`` (3,), where it stood, and ``q``
         (2, 7), the arm's pre-place and place joint angles (zeros without an arm)."""
         out, rec = [], self.record
@@ -124,7 +124,8 @@ class EpisodeResult:
 
     @property
     def placement_failures(self) -> int:
-        """Placement searches that found no spot (the object stayed; relocation "shelf")."""
+        """Placement searches that found no spot on the board (the object stayed with relocation
+        "shelf", or was staged with "shelf_or_staging")."""
         return 0 if self.record is None else int(self.record.place_failed)
 
     @property

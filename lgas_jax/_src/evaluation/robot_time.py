@@ -7,7 +7,7 @@ gripper actions and the image captures are constants (``RobotTimeModel``). The m
 
 * camera moves: from v0's configuration to each planned viewpoint's, in order (``view_ik``);
 * each removal (pick and place): viewpoint -> pre-grasp -> grasp, close the gripper, back to
-  the pre-grasp, then to the place the episode chose on the board (relocation "shelf": its
+  the pre-grasp, then to the place the episode chose on the board (its
   pre-place and place configurations, ``EpisodeRecord.step_place_q``), open, back to the
   pre-place -- or, for a staged object, to the staging configuration beside the robot
   (``stage_q``, outside any shelf), open -- and back to the viewpoint to capture again (Alg. 2

@@ -79,12 +79,14 @@ class SensingConfig:
     in this dtype (weights cast at each decision; features and head stay float32).
     grasp: a ``GraspConfig`` (default): an object can be removed only when the arm can grasp it
     now (arm.grasp); None: any visible object can be taken out (no arm; for comparison).
-    relocation: where a removed object goes (Alg. 2 lines 12-13). "shelf" (default): to a spot
-    on the shelf board outside the ROI (planning/relocation.py, searched with ``placement``),
-    where it stands and occludes until the restoration puts it back; an object with no spot
-    stays, and the policy takes the next one. "staging": out of the shelf to a staging area,
-    where it neither occludes nor is seen (``max_removals_per_view`` is its capacity).
-    placement: the ``PlacementConfig`` of the "shelf" search.
+    relocation: where a removed object goes (Alg. 2 lines 12-13, "a feasible region outside
+    the ROI"). "shelf_or_staging" (default): to a spot on the shelf board outside the ROI
+    (planning/relocation.py, searched with ``placement``), where it stands and occludes until
+    the restoration puts it back, or, when the board has none, out of the shelf to the staging
+    area. "shelf": the board only; an object with no spot stays, and the policy takes the
+    next one. "staging": always out of the shelf to the staging area, where it neither occludes
+    nor is seen. ``max_removals_per_view`` bounds the removals of one phase (the staging area's
+    capacity). placement: the ``PlacementConfig`` of the board search.
     """
 
     c_max: float = struct.field(pytree_node=False, default=0.8)
@@ -110,7 +112,7 @@ class SensingConfig:
     keep_frames: bool = struct.field(pytree_node=False, default=False)
     trunk_dtype: str = struct.field(pytree_node=False, default="float32")
     grasp: GraspConfig | None = struct.field(pytree_node=False, default_factory=GraspConfig)
-    relocation: str = struct.field(pytree_node=False, default="shelf")
+    relocation: str = struct.field(pytree_node=False, default="shelf_or_staging")
     placement: PlacementConfig = struct.field(pytree_node=False,
                                               default_factory=PlacementConfig)
 

@@ -25,12 +25,12 @@ Choices Alg. 2 leaves open (documented once):
   (removal.py); while c < c_max, the policy has a candidate and fewer than
   ``removals_per_view`` objects were removed, the chosen object is taken out and the scene is
   observed again from the SAME viewpoint. ``SensingConfig.relocation`` says where it goes:
-  "shelf" (default) -- to a spot on the board outside the ROI in observed free space that the
-  arm can reach (planning/relocation.py); it is rendered there and occludes, and the policy does
-  not take it again in this phase; an object with no spot stays where it is and the policy
-  takes the next one (counted in ``EpisodeRecord.place_failed`` / ``place_refused``) --
-  or "staging" -- ``active = False``, carried to a staging area outside the shelf, where it
-  neither occludes nor is seen. With
+  to a spot on the board outside the ROI in observed free space that the arm can reach
+  (planning/relocation.py), where it is rendered and occludes, and the policy does not take it
+  again in this phase; with no such spot, "shelf_or_staging" (default) carries it out of the
+  shelf to the staging area and "shelf" leaves it where it is, the policy taking the next one
+  (counted in ``EpisodeRecord.place_failed`` / ``place_refused``); "staging" always carries it
+  out (``active = False``: it neither occludes nor is seen). With
   ``SensingConfig.grasp`` the policy only chooses among objects the arm can grasp now
   (``arm.grasp.graspable``: reach solved once per episode, collisions with what is present
   tested at every decision); those it skips are marked in ``EpisodeRecord.grasp_skipped``.
@@ -83,7 +83,7 @@ class EpisodeRecord:
     (zeros where none); grasp_skipped (K,): objects the policy would have taken at some
     decision but the arm could not grasp then (arm.grasp; all False with cfg.grasp None);
     step_place (S, 3): where the object removed before step s was put on the board
-    (relocation "shelf"; its old centre with "staging"; zeros where none), its orientation kept;
+    (on the board; its old centre when staged; zeros where none), its orientation kept;
     step_place_q (S, 2, 7): the pre-place and place joint angles of that move (zeros without an
     arm or with "staging"); place_tries, place_failed: placement searches run and those that
     found no spot; place_refused (K,): objects the policy chose at some decision that found no
@@ -275,8 +275,8 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
         """Lines 9, 15: the next object among those the arm can grasp now and (relocation
         "shelf") can put down somewhere; the others the policy would have taken are marked in
         rec.grasp_skipped / rec.place_refused. cur: the scene as it stands; moved (K,): objects
-        taken in this phase or futile here (not taken). -> (slot, found, its grasp's joint angles (2, 7),
-        its Placement, rec)."""
+        taken in this phase or futile here (not taken). -> (slot, found, its grasp's joint
+        angles (2, 7), its Placement (not ok: staged), rec)."""
         takeable = cur.active & ~moved
         if grasps is None:
             can, q = None, jnp.zeros((k_slots, 2, 7))
@@ -295,6 +295,13 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
                          q=jnp.zeros((2, 7)), valid=jnp.int32(0))
         if cfg.relocation == "staging":
             return slot, found, q[jnp.maximum(slot, 0)], none, rec
+        if cfg.relocation == "shelf_or_staging":  # no spot on the board: out to staging
+            place = find_placement(key, cur, jnp.maximum(slot, 0), q[jnp.maximum(slot, 0)],
+                                   state, view, roi_box, cfg.placement, cfg.grasp)
+            place = place.replace(ok=place.ok & found)
+            rec = rec.replace(place_tries=rec.place_tries + found.astype(jnp.int32),
+                              place_failed=rec.place_failed + (found & ~place.ok))
+            return slot, found, q[jnp.maximum(slot, 0)], place, rec
 
         # no spot for the chosen object: it stays, and the policy takes the next one
         def p_cond(c):
@@ -352,9 +359,12 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
             if cfg.relocation == "staging":
                 cur = cur.replace(active=jnp.where(take, cur.active.at[slot].set(False),
                                                    cur.active))
-            else:
-                cur = cur.replace(obj_pos=jnp.where(take, cur.obj_pos.at[slot].set(place.pos),
-                                                    cur.obj_pos))
+            else:  # on the board where a spot was found, else ("shelf_or_staging") staged
+                staged = take & ~place.ok
+                cur = cur.replace(
+                    obj_pos=jnp.where(take & place.ok, cur.obj_pos.at[slot].set(place.pos),
+                                      cur.obj_pos),
+                    active=jnp.where(staged, cur.active.at[slot].set(False), cur.active))
             moved = jnp.where(take, moved.at[slot].set(True), moved)
             state, cov, info, r = look(state, cur, view, rec.n_steps + 1)  # lines 8, 14
             rec = _log(rec, vi, removed, cov, cur.active, r, jnp.where(take, gq, 0.0),

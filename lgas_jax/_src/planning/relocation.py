@@ -40,7 +40,7 @@ from lgas_jax._src.planning.blocking import slab_intersect
 from lgas_jax._src.scene.scene import Scene, _obb_overlap, quat_to_mat
 from lgas_jax._src.sensing.labels import FREE
 
-RELOCATIONS = ("shelf", "staging")
+RELOCATIONS = ("shelf_or_staging", "shelf", "staging")
 
 
 @struct.dataclass

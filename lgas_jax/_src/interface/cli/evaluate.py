@@ -11,6 +11,7 @@ import jax
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import report
 from lgas_jax._src.planning.config import CHEAP_MPC, SensingConfig
+from lgas_jax._src.planning.relocation import RELOCATIONS
 from lgas_jax._src.evaluation.evaluate import TIMINGS
 from lgas_jax._src.interface.cli import options
 from lgas_jax._src.interface.cli.errors import UsageError
@@ -51,9 +52,11 @@ def add_args(p) -> None:
     p.add_argument("--staging", type=int, default=None,
                    help="objects the staging area holds, i.e. most removals per viewpoint "
                         "(default: 3; 0 = unlimited)")
-    p.add_argument("--relocation", choices=("shelf", "staging"), default=None,
+    p.add_argument("--relocation", choices=RELOCATIONS, default=None,
                    help="where removed objects go: a free spot on the shelf board outside the "
-                        "ROI (default: shelf) or a staging area outside the shelf")
+                        "ROI, else a staging area outside the shelf (default: "
+                        "shelf_or_staging); the board only (shelf: an object with no spot "
+                        "stays); or always the staging area (staging)")
     p.add_argument("--compile-workers", type=int, default=None,
                    help="threads compiling the methods' programs at the start (default: one "
                         "per program up to the CPU count; 1 = one after the other)")

@@ -146,11 +146,12 @@ def test_episode_invariants_every_method(tasks, episodes):
                     continue
                 prev = res.scene_at(s - 1)
                 assert rec.step_view[s - 1] == rec.step_view[s]  # same viewpoint
-                # only object k changed: relocated on the board (the default), still present
-                changed = np.flatnonzero(np.any(np.asarray(now.obj_pos != prev.obj_pos), -1)
-                                         | np.asarray(now.active != prev.active))
+                # only object k changed: relocated on the board (still present, elsewhere)
+                # or, with no spot there, staged out of the shelf (gone, its pose kept)
+                moved = np.any(np.asarray(now.obj_pos != prev.obj_pos), -1)
+                changed = np.flatnonzero(moved | np.asarray(now.active != prev.active))
                 assert changed.tolist() == [k], (name, s, k, changed)
-                assert bool(prev.active[k]) and bool(now.active[k])
+                assert bool(prev.active[k]) and bool(now.active[k]) == bool(moved[k])
                 assert (_seg(prev, view) == k).any(), (name, s, k)  # visible before
             saw_removal += res.objects_moved > 0
             saw_views += res.unique_viewpoints > 1

@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from lgas_jax._src.runtime.checks import check_int, check_number, check_type
 from lgas_jax._src.scene.catalog import BOX, CAPSULE, CYLINDER
 from lgas_jax._src.scene.scene import Scene, quat_to_mat
 
@@ -77,20 +78,15 @@ class GraspConfig:
     iterations: int = struct.field(pytree_node=False, default=60)
 
     def __post_init__(self):
+        own = "GraspConfig"
         for name in ("max_opening", "finger_depth", "finger_clearance", "retreat", "lift",
                      "hand_height"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"GraspConfig.{name} must be a positive length (m), got {v!r}")
+            check_number(own, name, getattr(self, name), 0, lo_open=True, unit="m")
         for name in ("restarts", "iterations"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 1000):
-                raise ValueError(f"GraspConfig.{name} must be an integer in [1, 1000], got {v!r}")
-        if not (isinstance(self.down_deg, (int, float)) and 0 < self.down_deg < 90):
-            raise ValueError(f"GraspConfig.down_deg must be in (0, 90) degrees, got "
-                             f"{self.down_deg!r}")
-        if not isinstance(self.way_out, bool):
-            raise ValueError(f"GraspConfig.way_out must be a bool, got {self.way_out!r}")
+            check_int(own, name, getattr(self, name), 1, 1000)
+        check_number(own, "down_deg", self.down_deg, 0, 90, lo_open=True, hi_open=True,
+                     unit="degrees")
+        check_type(own, "way_out", self.way_out, bool)
 
     def to_dict(self) -> dict:
         return {f: getattr(self, f) for f in ("max_opening", "finger_depth", "finger_clearance",

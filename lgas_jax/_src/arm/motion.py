@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from lgas_jax._src.runtime.checks import check_number, check_type
 from lgas_jax._src.scene import arm_model
 
 
@@ -37,8 +38,8 @@ class MotionConfig:
     """Settings of ``plan_motion`` (static).
 
     time_limit_s: RRT-Connect's planning time per query; shortcut: shorten the path with OMPL's
-    PathSimplifier (vertex reduction and rope shortcuts); margin: clearance (m) every checked state keeps from obstacles;
-    range: RRT-Connect's extension step (rad, 0 = OMPL's default); try_direct: use the straight
+    PathSimplifier (vertex reduction and rope shortcuts); margin: clearance (m) every checked
+    state keeps from obstacles; range: RRT-Connect's extension step (rad, 0 = OMPL's default); try_direct: use the straight
     joint-space segment when it is valid; planner: the OMPL geometric planner (``RRTConnect``,
     the paper's; another name of ``ompl.geometric``, e.g. ``RRT``, for comparison);
     velocity_scale, accel_scale: fraction of the joint
@@ -55,17 +56,14 @@ class MotionConfig:
     accel_scale: float = 0.3
 
     def __post_init__(self):
-        for name in ("time_limit_s", "margin", "velocity_scale", "accel_scale"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"MotionConfig.{name} must be a positive number, got {v!r}")
-        for name in ("range",):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"MotionConfig.{name} must be finite and >= 0, got {v!r}")
-        if self.velocity_scale > 1 or self.accel_scale > 1:
-            raise ValueError("MotionConfig.velocity_scale and accel_scale must be at most 1 (the "
-                             f"arm's limits), got {self.velocity_scale}, {self.accel_scale}")
+        own = "MotionConfig"
+        for name, unit in (("time_limit_s", "s"), ("margin", "m")):
+            check_number(own, name, getattr(self, name), 0, lo_open=True, unit=unit)
+        check_number(own, "range", self.range, 0, unit="rad")
+        for name in ("velocity_scale", "accel_scale"):  # fractions of the arm's limits
+            check_number(own, name, getattr(self, name), 0, 1, lo_open=True)
+        for name in ("shortcut", "try_direct"):
+            check_type(own, name, getattr(self, name), bool)
 
 
 @dataclasses.dataclass

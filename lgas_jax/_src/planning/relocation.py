@@ -29,7 +29,6 @@ of one scene, vmapped at the episode edge.
 
 from __future__ import annotations
 
-import math
 
 import jax
 import jax.numpy as jnp
@@ -37,6 +36,7 @@ from flax import struct
 
 from lgas_jax._src.arm.grasp import ANGLE_TOL, POS_TOL, half_extent, tcp_forward, tcp_ik_from
 from lgas_jax._src.planning.blocking import slab_intersect
+from lgas_jax._src.runtime.checks import check_int, check_number
 from lgas_jax._src.scene.scene import Scene, _obb_overlap, quat_to_mat
 from lgas_jax._src.sensing.labels import FREE
 
@@ -66,19 +66,15 @@ class PlacementConfig:
     far_weight: float = struct.field(pytree_node=False, default=0.1)
 
     def __post_init__(self):
+        own = "PlacementConfig"
         for name, lo, hi in (("num_candidates", 1, 4096), ("num_reach", 1, 64),
                              ("roi_rays", 2, 16), ("iterations", 1, 1000)):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi):
-                raise ValueError(f"PlacementConfig.{name} must be an integer in [{lo}, {hi}], "
-                                 f"got {v!r}")
+            check_int(own, name, getattr(self, name), lo, hi)
         if self.num_reach > self.num_candidates:
             raise ValueError(f"PlacementConfig.num_reach ({self.num_reach}) must be at most "
                              f"num_candidates ({self.num_candidates})")
         for name in ("gap", "wall_gap", "roi_margin", "far_weight"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 1):
-                raise ValueError(f"PlacementConfig.{name} must be in [0, 1], got {v!r}")
+            check_number(own, name, getattr(self, name), 0, 1)
 
     def to_dict(self) -> dict:
         return {f: getattr(self, f) for f in (

@@ -8,6 +8,20 @@ import jax  # noqa: E402
 import pytest  # noqa: E402
 
 
+@pytest.fixture(autouse=True, scope="session")
+def no_persistent_cache_in_this_process():
+    """CLI commands called in this process (``main([...])``) leave JAX's persistent compile
+    cache off: turned on, every later compile of the session would be serialized into it (the
+    tests that check the cache run ``lgas`` in a subprocess with their own folder), and writing
+    the arm's episode programs there has crashed the test process (XLA's CPU serialization)."""
+    from lgas_jax._src.interface.cli import main as cli_main
+
+    saved = cli_main._enable_compile_cache
+    cli_main._enable_compile_cache = lambda: None
+    yield
+    cli_main._enable_compile_cache = saved
+
+
 def pytest_collection_modifyitems(config, items):
     has_gpu = any(d.platform == "gpu" for d in jax.devices()) if os.environ.get(
         "JAX_PLATFORMS") != "cpu" else False

@@ -59,12 +59,14 @@ def _pose_view(pose) -> np.ndarray:
 
 @struct.dataclass
 class _Shelf:
-    """What the simulator's functions read of a Scene: the interior box (3,) + (3,), and for
-    ``roi_box`` the anchor's centre as obj_pos (1, 3)."""
+    """What the simulator's functions read of a Scene: the interior box (3,) + (3,), for
+    ``roi_box`` the anchor's centre as obj_pos (1, 3), and for the arm's collision test on the
+    belief the boards' thickness (m, the simulator's default: only the interior is measured)."""
 
     shelf_lo: jax.Array
     shelf_hi: jax.Array
     obj_pos: jax.Array
+    board: float = struct.field(pytree_node=False, default=0.02)
 
 
 # Intrinsics and voxel are static: baked in as constants exactly as the simulated episode bakes

@@ -285,3 +285,7 @@ def test_bad_relocation_settings():
         PlacementConfig(num_candidates=4, num_reach=8)
     with pytest.raises(ValueError, match="PlacementConfig.gap"):
         PlacementConfig(gap=-0.1)
+    with pytest.raises(ValueError, match="GraspConfig.max_opening must be a positive"):
+        GraspConfig(max_opening=0.0)
+    with pytest.raises(ValueError, match="GraspConfig.down_deg"):
+        GraspConfig(down_deg=90.0)

@@ -42,7 +42,7 @@ from lgas_jax._src.models.nets import NetConfig, ROIScoreNet, ScoreNet
 from lgas_jax._src.planning.methods import METHODS
 from lgas_jax._src.evaluation.result import EpisodeResult
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.planning.relocation import PlacementConfig, find_placement
+from lgas_jax._src.arm.placement import PlacementConfig, find_placement
 from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.interface.plots.episode import coverage_figure, episode_figures, images_figure
 from lgas_jax._src.interface.plots.scene import scene_figure

@@ -1,4 +1,4 @@
-"""Relocation of removed objects inside the shelf (planning/relocation.py, episode.py).
+"""Relocation of removed objects inside the shelf (arm/placement.py, episode.py).
 
 Physical validity is checked with C MuJoCo on the scene_to_mjcf export: no interpenetration
 over 2 mm, every object inside the interior and on the board, a relocated object at rest over
@@ -19,8 +19,9 @@ from lgas_jax._src.arm.grasp import GraspConfig, grasp_candidates, graspable, tc
 from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.language.roi import roi_for
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.planning.relocation import (PlacementConfig, find_placement, object_boxes,
-                                               spot_tests)
+from lgas_jax._src.arm.placement import (PlacementConfig, find_placement, object_boxes,
+                                         spot_tests)
+from lgas_jax._src.data.datagen import SampleConfig, take_object
 from lgas_jax._src.scene.catalog import BOX
 from lgas_jax._src.scene.mjcf import scene_to_mjcf
 from lgas_jax._src.scene.physics import contained, settle_mujoco
@@ -164,6 +165,36 @@ def test_reachable_placements_have_a_contact_free_place_pose(relocations):
                 assert not [c for c in _penetrations(moved, place.q[k, j], skip=(f"obj_{k}",))
                             if c[2] > 1e-3], (i, k, j)
     assert n_try >= 3 and n_ok >= 1, (n_ok, n_try)
+
+
+def test_training_situations_take_objects_as_the_episode_does(relocations):
+    """Data generation's relocation situations (``data.datagen.take_object``): the object
+    stands at a valid board spot, else leaves the shelf ("shelf_or_staging"), always leaves
+    ("staging"), or stays where it was ("shelf" without a spot); the others never move."""
+    take = jax.jit(take_object, static_argnames="cfg")
+    modes = {m: SampleConfig(relocation=m) for m in ("shelf_or_staging", "staging", "shelf")}
+    placed = 0
+    for i, (sc, state, view, roi) in enumerate(r[:4] for r in relocations):
+        for k in np.flatnonzero(np.asarray(sc.active))[:4]:
+            key = jax.random.PRNGKey(100 + i)
+            got = {m: take(key, sc, int(k), state, view, roi.box, cfg=c)
+                   for m, c in modes.items()}
+            others = np.arange(sc.num_slots) != k
+            for m, g in got.items():
+                np.testing.assert_array_equal(np.asarray(g.obj_pos)[others],
+                                              np.asarray(sc.obj_pos)[others])
+                np.testing.assert_array_equal(np.asarray(g.active)[others],
+                                              np.asarray(sc.active)[others])
+            assert not bool(got["staging"].active[k])
+            board, shelf = got["shelf_or_staging"], got["shelf"]
+            assert bool(shelf.active[k])
+            np.testing.assert_array_equal(board.obj_pos[k], shelf.obj_pos[k])
+            if bool(board.active[k]):
+                placed += 1
+                _check_spot(sc, state, roi, k, np.asarray(board.obj_pos[k]), (i, k))
+            else:
+                np.testing.assert_array_equal(shelf.obj_pos[k], sc.obj_pos[k])
+    assert placed >= 3, placed
 
 
 def test_no_free_space_means_no_placement(relocations):

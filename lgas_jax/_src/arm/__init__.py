@@ -1,1 +1,2 @@
-"""The robot arm: kinematics, inverse kinematics for viewpoints, collision, feasibility."""
+"""The robot arm: kinematics, inverse kinematics for viewpoints, collision, feasibility, grasps,
+placements of removed objects on the board, motion."""

@@ -2,10 +2,13 @@
 
 Per scene, ``situations`` independent situations, each: an ROI from a random (anchor,
 direction) pair whose ROI is not empty; the belief S^t after the overview v0 and 0..max_history
-further feasible views, with 0..max_removed objects removed (observed again from the same
-viewpoint, as the pipeline does) and restored; then ``views_per_situation`` candidate views from
-the feasible sampler, each labelled with the true ROI coverage and whole-interior coverage
-after observing it from S^t. Written for one scene, vmapped over a batch of scenes.
+further feasible views, with 0..max_removed objects taken away one per view and observed again
+from the same viewpoint, as the pipeline does: relocated on the board where
+``arm.placement.find_placement`` finds a spot (they then occlude there), else carried out of the
+shelf, as ``SampleConfig.relocation`` says (the episode's ``SensingConfig.relocation`` modes);
+then the scene is restored and ``views_per_situation`` candidate views from the feasible sampler
+are each labelled with the true ROI coverage and whole-interior coverage after observing it
+from S^t. Written for one scene, vmapped over a batch of scenes.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from lgas_jax._src.language.roi import roi_box, roi_mask, roi_nonempty
 from lgas_jax._src.data.samples import Samples
 from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
 from lgas_jax._src.arm.feasibility import sample_reachable_views, view_feasible
+from lgas_jax._src.arm.placement import RELOCATIONS, PlacementConfig, find_placement
 from lgas_jax._src.sensing.views import ViewConfig, initial_viewpoint
 from lgas_jax._src.sensing.voxels import (GridConfig, VoxelState, coverage, init_grid, integrate,
                                   interior_mask)
@@ -39,7 +43,10 @@ class SampleConfig:
     max_history: further views after v0 (drawn uniformly in 0..max_history);
     max_removed: objects removed during the history (0..max_removed);
     roi_focus: chance that a view's look-at point is drawn inside the ROI box (the planner
-    searches there; the rest is drawn anywhere in the shelf).
+    searches there; the rest is drawn anywhere in the shelf);
+    relocation: where a taken object goes, one of ``arm.placement.RELOCATIONS`` as in
+    ``SensingConfig``; placement: the board search (without the arm's reach test: the
+    situations have no pick pose, and a reachable spot is a subset of these).
     """
 
     scene: SceneConfig = struct.field(pytree_node=False, default_factory=SceneConfig)
@@ -51,6 +58,9 @@ class SampleConfig:
     max_history: int = struct.field(pytree_node=False, default=4)
     max_removed: int = struct.field(pytree_node=False, default=3)
     roi_focus: float = struct.field(pytree_node=False, default=0.5)
+    relocation: str = struct.field(pytree_node=False, default="shelf_or_staging")
+    placement: PlacementConfig = struct.field(
+        pytree_node=False, default_factory=lambda: PlacementConfig(num_candidates=256))
 
     def __post_init__(self):
         for name in ("situations", "views_per_situation"):
@@ -58,6 +68,9 @@ class SampleConfig:
         for name in ("max_history", "max_removed"):
             check_int("SampleConfig", name, getattr(self, name), 0)
         check_number("SampleConfig", "roi_focus", self.roi_focus, 0.0, 1.0)
+        if self.relocation not in RELOCATIONS:
+            raise ValueError(f"SampleConfig.relocation must be one of {RELOCATIONS}, got "
+                             f"{self.relocation!r}")
 
     @property
     def per_scene(self) -> int:
@@ -70,7 +83,8 @@ class SampleConfig:
                     views_per_situation=self.views_per_situation, max_history=self.max_history,
                     max_removed=self.max_removed, roi_focus=self.roi_focus,
                     num_objects=list(s.num_objects), reach=self.views.reach,
-                    reach_model=self.views.reach_model)
+                    reach_model=self.views.reach_model, relocation=self.relocation,
+                    placement=self.placement.to_dict())
 
 
 def _observe(scene, state, view, cam):
@@ -102,6 +116,20 @@ def _pick_roi(key, scene, grid):
     return anchor, direction, box, roi_mask(scene, box, grid)
 
 
+def take_object(key, scene, slot, state, view, box, cfg: SampleConfig):
+    """``scene`` (objects where they stand now) with object ``slot`` taken away as the episode
+    does (Alg. 2 lines 12-13): moved to a board spot outside the ROI box (2, 3) found in the
+    belief ``state`` seen from ``view`` (6,), else out of the shelf (inactive); per
+    ``cfg.relocation``. An inactive slot is left as it is."""
+    place = find_placement(key, scene, slot, jnp.zeros((2, 7)), state, view, box, cfg.placement)
+    on_board = place.ok & (cfg.relocation != "staging")
+    out = ~on_board & (cfg.relocation != "shelf")  # "shelf" without a spot: the object stays
+    present = scene.active[slot]
+    pos = scene.obj_pos.at[slot].set(jnp.where(present & on_board, place.pos,
+                                               scene.obj_pos[slot]))
+    return scene.replace(obj_pos=pos, active=scene.active.at[slot].set(present & ~out))
+
+
 def _situation(key, scene, cfg: SampleConfig):
     """One situation of one scene -> (grid (X,Y,Z), roi, views (V, 6), cov (V,), scov (V,))."""
     k_roi, k_h, k_r, k_pick, k_hist, k_views = jax.random.split(key, 6)
@@ -114,16 +142,23 @@ def _situation(key, scene, cfg: SampleConfig):
     # removal order: random among active objects; the first n_rem are taken out one per view
     order = jnp.argsort(jnp.where(scene.active, jax.random.uniform(k_pick, scene.active.shape),
                                   2.0))
-    rank = jnp.zeros_like(order).at[order].set(jnp.arange(order.shape[0]))
 
-    def hist(i, st):
-        v = focused_views(jax.random.fold_in(k_hist, i), scene, st, box, 1, cfg)[0]
+    def hist(i, carry):
+        st, pos, active = carry
+        k_v, k_place = jax.random.split(jax.random.fold_in(k_hist, i))
+        v = focused_views(k_v, scene, st, box, 1, cfg)[0]
         seen = _observe(scene, st, v, cam)
-        gone = (rank < jnp.minimum(n_rem, i + 1)) & scene.active
-        seen = _observe(scene.replace(active=scene.active & ~gone), seen, v, cam)
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(i < n_hist, a, b), seen, st)
+        # the i-th object of the order is taken now; those taken before stay where they went
+        now = scene.replace(obj_pos=pos, active=active)
+        moved = take_object(k_place, now, order[i], seen, v, box, cfg)
+        moved = jax.tree_util.tree_map(lambda a, b: jnp.where(i < n_rem, a, b), moved, now)
+        seen = _observe(moved, seen, v, cam)
+        pos, active = moved.obj_pos, moved.active
+        new = (seen, pos, active)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(i < n_hist, a, b), new, carry)
 
-    state = jax.lax.fori_loop(0, cfg.max_history, hist, state)
+    state, _, _ = jax.lax.fori_loop(0, cfg.max_history, hist,
+                                    (state, scene.obj_pos, scene.active))
     views = focused_views(k_views, scene, state, box, cfg.views_per_situation, cfg)
     inside = interior_mask(scene, cfg.grid)
 

@@ -149,3 +149,23 @@ def normal_local(kind, p, size):
     type ``kind`` (N,) (traced ints) with MuJoCo sizes ``size`` (N, 3); returns (N, 3)."""
     return jnp.stack(normal_components(kind, [p[:, i] for i in range(3)],
                                        [size[:, i] for i in range(3)]), -1)
+
+
+def slab_intersect(origin, dirs, lo, hi):
+    """Slab test of the lines ``origin + s * dirs`` with the box [lo, hi].
+
+    origin: (3,); dirs: (P, 3), need not be unit (s is in units of ``dirs``); lo, hi: (3,).
+    Returns (s_near (P,), s_far (P,), hit (P,) bool) over the whole line (s may be < 0).
+    A zero direction component is handled without 0/0: that slab is all-s when the origin lies
+    within it, else the line misses.
+    """
+    par = dirs == 0
+    safe = jnp.where(par, 1.0, dirs)
+    t1 = (lo - origin) / safe
+    t2 = (hi - origin) / safe
+    inside_slab = (origin >= lo) & (origin <= hi)
+    t_min = jnp.where(par, -jnp.inf, jnp.minimum(t1, t2))
+    t_max = jnp.where(par, jnp.inf, jnp.maximum(t1, t2))
+    s_near, s_far = t_min.max(-1), t_max.min(-1)
+    hit = (s_near <= s_far) & jnp.all(~par | inside_slab, -1)
+    return s_near, s_far, hit

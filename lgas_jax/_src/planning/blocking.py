@@ -17,32 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from lgas_jax._src.geometry.camera import CameraConfig, look_at_rotation, pixel_directions
+from lgas_jax._src.geometry.primitives import slab_intersect
 
 _NO_OBJECT = np.iinfo(np.int32).max  # sort key of pixels that carry no object
 
 
 def _concrete(*xs) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in xs)
-
-
-def slab_intersect(origin, dirs, lo, hi):
-    """Slab test of the lines ``origin + s * dirs`` with the box [lo, hi].
-
-    origin: (3,); dirs: (P, 3), need not be unit (s is in units of ``dirs``); lo, hi: (3,).
-    Returns (s_near (P,), s_far (P,), hit (P,) bool) over the whole line (s may be < 0).
-    A zero direction component is handled without 0/0: that slab is all-s when the origin lies
-    within it, else the line misses.
-    """
-    par = dirs == 0
-    safe = jnp.where(par, 1.0, dirs)
-    t1 = (lo - origin) / safe
-    t2 = (hi - origin) / safe
-    inside_slab = (origin >= lo) & (origin <= hi)
-    t_min = jnp.where(par, -jnp.inf, jnp.minimum(t1, t2))
-    t_max = jnp.where(par, jnp.inf, jnp.maximum(t1, t2))
-    s_near, s_far = t_min.max(-1), t_max.min(-1)
-    hit = (s_near <= s_far) & jnp.all(~par | inside_slab, -1)
-    return s_near, s_far, hit
 
 
 @functools.partial(jax.jit, static_argnames=("num_objects",))

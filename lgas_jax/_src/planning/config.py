@@ -12,7 +12,7 @@ from lgas_jax._src.arm.grasp import GraspConfig
 from lgas_jax._src.geometry.camera import CameraConfig
 from lgas_jax._src.runtime.checks import check_choice, check_int, check_number, check_type
 from lgas_jax._src.planning.gmm import MPCConfig
-from lgas_jax._src.planning.relocation import RELOCATIONS, PlacementConfig
+from lgas_jax._src.arm.placement import RELOCATIONS, PlacementConfig
 from lgas_jax._src.models.predict import check_trunk_dtype
 from lgas_jax._src.sensing.noise import SensorNoise
 from lgas_jax._src.sensing.views import ViewConfig
@@ -81,7 +81,7 @@ class SensingConfig:
     now (arm.grasp); None: any visible object can be taken out (no arm; for comparison).
     relocation: where a removed object goes (Alg. 2 lines 12-13, "a feasible region outside
     the ROI"). "shelf_or_staging" (default): to a spot on the shelf board outside the ROI
-    (planning/relocation.py, searched with ``placement``), where it stands and occludes until
+    (arm/placement.py, searched with ``placement``), where it stands and occludes until
     the restoration puts it back, or, when the board has none, out of the shelf to the staging
     area. "shelf": the board only; an object with no spot stays, and the policy takes the
     next one. "staging": always out of the shelf to the staging area, where it neither occludes

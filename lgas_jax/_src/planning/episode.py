@@ -26,7 +26,7 @@ Choices Alg. 2 leaves open (documented once):
   ``removals_per_view`` objects were removed, the chosen object is taken out and the scene is
   observed again from the SAME viewpoint. ``SensingConfig.relocation`` says where it goes:
   to a spot on the board outside the ROI in observed free space that the arm can reach
-  (planning/relocation.py), where it is rendered and occludes, and the policy does not take it
+  (arm/placement.py), where it is rendered and occludes, and the policy does not take it
   again in this phase; with no such spot, "shelf_or_staging" (default) carries it out of the
   shelf to the staging area and "shelf" leaves it where it is, the policy taking the next one
   (counted in ``EpisodeRecord.place_failed`` / ``place_refused``); "staging" always carries it
@@ -59,7 +59,7 @@ from lgas_jax._src.arm.grasp import grasp_candidates, graspable
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.gmm import gmm_mpc
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.planning.relocation import Placement, find_placement
+from lgas_jax._src.arm.placement import Placement, find_placement
 from lgas_jax._src.planning.removal import candidates, frame_objects, select_object
 from lgas_jax._src.planning.scorers import Scorer, make_score_fn
 from lgas_jax._src.sensing.noise import apply_sensor_noise, frame_noise_key

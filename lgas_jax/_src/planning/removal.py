@@ -26,8 +26,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from lgas_jax._src.planning.blocking import (blocking_order_padded, blocking_scores, object_points,
-                                    slab_intersect)
+from lgas_jax._src.geometry.primitives import slab_intersect
+from lgas_jax._src.planning.blocking import blocking_order_padded, blocking_scores, object_points
 
 POLICIES = ("VB", "RB", "NB")
 

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lgas_jax._src.sensing import render as render_lib
-from lgas_jax._src.planning.blocking import slab_intersect
+from lgas_jax._src.geometry.primitives import slab_intersect
 from lgas_jax._src.geometry.camera import camera_rays
 from lgas_jax._src.models.predict import viewpoint_scorer
 from lgas_jax._src.sensing.voxels import FREE, UNKNOWN, VoxelState, coverage, integrate

@@ -11,7 +11,7 @@ import jax
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import report
 from lgas_jax._src.planning.config import CHEAP_MPC, SensingConfig
-from lgas_jax._src.planning.relocation import RELOCATIONS
+from lgas_jax._src.arm.placement import RELOCATIONS
 from lgas_jax._src.evaluation.evaluate import TIMINGS
 from lgas_jax._src.interface.cli import options
 from lgas_jax._src.interface.cli.errors import UsageError

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from lgas_jax._src.arm.grasp import ANGLE_TOL, POS_TOL, half_extent, tcp_forward, tcp_ik_from
-from lgas_jax._src.planning.blocking import slab_intersect
+from lgas_jax._src.geometry.primitives import slab_intersect
 from lgas_jax._src.runtime.checks import check_int, check_number
 from lgas_jax._src.scene.scene import Scene, _obb_overlap, quat_to_mat
 from lgas_jax._src.sensing.labels import FREE

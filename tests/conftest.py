@@ -11,15 +11,30 @@ import pytest  # noqa: E402
 @pytest.fixture(autouse=True, scope="session")
 def no_persistent_cache_in_this_process():
     """CLI commands called in this process (``main([...])``) leave JAX's persistent compile
-    cache off: turned on, every later compile of the session would be serialized into it (the
-    tests that check the cache run ``lgas`` in a subprocess with their own folder), and writing
-    the arm's episode programs there has crashed the test process (XLA's CPU serialization)."""
+    cache off: turned on, every later compile of the session would be serialized into the
+    user's cache folder (the tests that check the cache run ``lgas`` in a subprocess with their
+    own folder)."""
     from lgas_jax._src.interface.cli import main as cli_main
 
     saved = cli_main._enable_compile_cache
     cli_main._enable_compile_cache = lambda: None
     yield
     cli_main._enable_compile_cache = saved
+
+
+@pytest.fixture(autouse=True, scope="module")
+def compiled_programs_freed_after_each_module():
+    """Drop every compiled program when a test module ends: the suite compiles hundreds of
+    programs (episodes with the arm among them), and kept all session they fill a CI
+    machine's memory. A later module that needs one again compiles it again."""
+    yield
+    import gc
+
+    from lgas_jax._src.evaluation.runner import clear_compiled
+
+    clear_compiled()
+    jax.clear_caches()
+    gc.collect()
 
 
 def pytest_collection_modifyitems(config, items):

@@ -67,11 +67,13 @@ def evaluate(out: str) -> None:
     import jax
 
     from lgas_jax._src.evaluation.evaluate import evaluate_into
+    from lgas_jax._src.evaluation.robot_time import RobotTimeModel
 
     cfg = small_sensing_config()
     print("WORK", flush=True)
     evaluate_into(out, jax.random.PRNGKey(5), EVAL_SCENES, ["Random"], cfg=cfg, batch_size=1,
-                  progress=False, log=_log, command="fault_worker evaluate")
+                  progress=False, log=_log, command="fault_worker evaluate",
+                  robot=RobotTimeModel(plan_motions=False))  # the episodes, not the planner
 
 
 if __name__ == "__main__":

@@ -10,7 +10,11 @@ from lgas_jax._src.language.roi import roi_mask
 from lgas_jax._src.scene.scene import sample_scenes
 from lgas_jax._src.sensing.voxels import VoxelState, coverage, interior_mask, observe
 
-CFG = SampleConfig(situations=2, views_per_situation=3, max_history=2)
+import lgas_jax as lg
+
+# small test problems (4 cm voxels, a 40x24 camera); one compile per batch size
+CFG = SampleConfig(situations=2, views_per_situation=3, max_history=2,
+                   grid=lg.GridConfig(voxel=0.04), cam=lg.CameraConfig(width=40, height=24))
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +23,7 @@ def samples():
 
 
 def test_shapes_ids_and_ranges(samples):
-    assert samples.grid.shape == (18, 50, 70, 20) and samples.grid.dtype == np.int8
+    assert samples.grid.shape == (18, 25, 35, 10) and samples.grid.dtype == np.int8
     assert samples.roi.shape == samples.grid.shape and samples.roi.dtype == bool
     np.testing.assert_array_equal(samples.scene_id, np.repeat(np.arange(7, 10), 6))
     assert np.all((samples.coverage >= 0) & (samples.coverage <= 1))
@@ -32,7 +36,7 @@ def test_shapes_ids_and_ranges(samples):
 
 
 def test_same_key_same_samples(samples):
-    again = make_samples(jax.random.PRNGKey(3), 18, CFG, scene_offset=7, batch_scenes=2)
+    again = make_samples(jax.random.PRNGKey(3), 18, CFG, scene_offset=7, batch_scenes=1)
     for a, b in zip(jax.tree_util.tree_leaves(samples), jax.tree_util.tree_leaves(again)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
@@ -44,18 +48,19 @@ def test_labels_match_an_independent_observation(samples):
     for i in (0, 4, 11, 17):
         scene = scenes[i // 6]
         state = VoxelState(labels=jnp.asarray(samples.grid[i]),
-                           origin=jnp.asarray(samples.origin[i]), voxel=0.02)
+                           origin=jnp.asarray(samples.origin[i]), voxel=CFG.grid.voxel)
         _, after = observe(scene, state, samples.view[i], CFG.cam)
         roi = jnp.asarray(samples.roi[i])
         assert abs(float(coverage(after, roi)) - samples.coverage[i]) < 1e-6
-        assert abs(float(coverage(after, interior_mask(scene))) - samples.scene_coverage[i]) < 1e-6
+        inside = interior_mask(scene, CFG.grid)
+        assert abs(float(coverage(after, inside)) - samples.scene_coverage[i]) < 1e-6
         assert samples.coverage[i] >= float(coverage(state, roi)) - 1e-6
         # the ROI is an axis-aligned box of the interior
         idx = np.argwhere(samples.roi[i])
         lo, hi = idx.min(0), idx.max(0)
         box = np.zeros_like(samples.roi[i])
         box[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1, lo[2]:hi[2] + 1] = True
-        np.testing.assert_array_equal(samples.roi[i], box & np.asarray(interior_mask(scene)))
+        np.testing.assert_array_equal(samples.roi[i], box & np.asarray(inside))
 
 
 def test_bad_arguments():
@@ -72,15 +77,15 @@ def test_lgas_generate_resumes_to_the_same_checksums(tmp_path):
 
     from lgas_jax._src.data.datagen import generate
 
-    cfg = SampleConfig(situations=1, views_per_situation=3, max_history=1)
+    cfg = CFG  # batch_scenes=1: the program of test_same_key_same_samples
     a, b = tmp_path / "a", tmp_path / "b"
-    full = generate(a, 9, seed=5, cfg=cfg, shard_size=3, batch_scenes=1, progress=False)
-    generate(b, 9, seed=5, cfg=cfg, shard_size=3, batch_scenes=1, progress=False)
+    full = generate(a, 18, seed=5, cfg=cfg, shard_size=6, batch_scenes=1, progress=False)
+    generate(b, 18, seed=5, cfg=cfg, shard_size=6, batch_scenes=1, progress=False)
     os.remove(b / "shard_00001.npz")  # as if the run had died before writing it
     (b / "shard_00002.npz").write_bytes(b"truncated")  # or died while writing it
-    again = generate(b, 9, seed=5, cfg=cfg, shard_size=3, batch_scenes=1, progress=False)
+    again = generate(b, 18, seed=5, cfg=cfg, shard_size=6, batch_scenes=1, progress=False)
     assert [s["sha256"] for s in again["shards"]] == [s["sha256"] for s in full["shards"]]
     assert json.loads((a / "manifest.json").read_text()) == json.loads(
         (b / "manifest.json").read_text())
     with pytest.raises(ValueError, match="multiple"):
-        generate(tmp_path / "c", 9, cfg=cfg, shard_size=4)
+        generate(tmp_path / "c", 18, cfg=cfg, shard_size=4)

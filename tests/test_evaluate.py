@@ -21,6 +21,11 @@ from lgas_jax._src.planning.methods import PAPER_TABLE
 
 from test_pipeline import CFG, TINY  # noqa: E402  (tests/ is on sys.path under pytest)
 
+from lgas_jax._src.evaluation.robot_time import RobotTimeModel  # noqa: E402
+
+# robot time from straight joint segments: these tests check the episodes, not the planner
+FAST_ROBOT = RobotTimeModel(plan_motions=False)
+
 
 @pytest.fixture(scope="module")
 def nets():
@@ -34,7 +39,7 @@ def nets():
 def result(nets):
     # 3 scenes in chunks of 2: the last chunk is padded (one compile per method)
     return evaluate(jax.random.PRNGKey(11), 3, ["ours", "Random"], cfg=CFG, nets=nets,
-                    batch_size=2, progress=False)
+                    batch_size=2, progress=False, robot=FAST_ROBOT)
 
 
 def test_rows_and_episodes(result):
@@ -78,7 +83,7 @@ def test_rows_and_episodes(result):
 
 def test_same_key_same_table_and_episode_timing_agrees(result, nets):
     again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
-                     progress=False, timing="episode")
+                     progress=False, timing="episode", robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     first = [strip(e) for e in result.episodes if e["method"] == "Random"]
     assert [strip(e) for e in again.episodes] == first
@@ -89,7 +94,7 @@ def test_default_batch_and_threaded_compile_agree(result, nets):
     # the backend's default chunk (1 scene on a CPU: padded chunks of 2 before) and programs
     # compiled in two threads give the same episodes as the fixture's chunks of 2
     again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, progress=False,
-                     compile_workers=2)
+                     compile_workers=2, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
                                                   if e["method"] == "Random"]
@@ -107,7 +112,7 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
 
     monkeypatch.setattr(ev, "_host_device", lambda: jax.devices("cpu")[0])
     again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
-                     progress=False)
+                     progress=False, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
                                                   if e["method"] == "Random"]
@@ -118,7 +123,7 @@ def test_xla_options_compile_their_own_program(result, nets):
     # the program is compiled anew (options are part of the executable cache key) and recorded
     opts = {"xla_gpu_autotune_level": "0"}
     again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
-                     progress=False, xla_options=opts)
+                     progress=False, xla_options=opts, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
                                                   if e["method"] == "Random"]
@@ -208,7 +213,8 @@ def test_cmd_evaluate_writes_results(tmp_path):
     out = tmp_path / "res"
     rc = cmd_evaluate(_args(["--n-scenes", "1", "--methods", "Random", "--preset", "smoke",
                              "--width", "40", "--height", "24", "--out", str(out),
-                             "--no-progress"]), command="lgas evaluate (test)")
+                             "--robot-time", "straight", "--no-progress"]),
+                      command="lgas evaluate (test)")
     assert rc == 0 and (out / "table.md").exists() and (out / "density.png").exists()
 
 

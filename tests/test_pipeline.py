@@ -23,6 +23,11 @@ from lgas_jax._src.planning.removal import FrameObjects, select_object
 from lgas_jax._src.sensing.render import render
 from lgas_jax._src.sensing.voxels import FREE, OCCUPIED, UNKNOWN
 
+from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+
+# robot time from straight joint segments: these tests check the episodes, not the planner
+FAST_ROBOT = RobotTimeModel(plan_motions=False)
+
 GRID = lg.GridConfig(voxel=0.04)
 CFG = SensingConfig(
     c_max=0.95, max_views=3, max_removals_per_view=3, min_block_score=0.25, grid=GRID,
@@ -61,7 +66,7 @@ def episodes(tasks, nets):
     out = {}
     for name in METHODS:
         out[name] = [run_episode(jax.random.PRNGKey(7 + i), sc, text, name, cfg=CFG, nets=nets,
-                                 images=(i == 0))
+                                 images=(i == 0), robot=FAST_ROBOT)
                      for i, (sc, text, _, _) in enumerate(tasks)]
     return out
 
@@ -187,7 +192,7 @@ def test_rule_off_repeats_futile_removals(tasks, nets, episodes):
     for name in ("ours", "S-VB"):
         for i, (sc, text, _, _) in enumerate(tasks):
             res = run_episode(jax.random.PRNGKey(7 + i), sc, text, name, cfg=off, nets=nets,
-                              images=False)
+                              images=False, robot=FAST_ROBOT)
             repeats += len(_futile_repeats(res, CFG))
             assert res.distinct_objects_moved <= res.objects_moved
             assert not _futile_repeats(episodes[name][i], CFG)
@@ -221,7 +226,7 @@ def test_same_key_same_episode(tasks, nets, episodes):
     sc, text, _, _ = tasks[1]
     for name in ("ours", "RS-RB", "IG"):
         again = run_episode(jax.random.PRNGKey(8), sc, text, name, cfg=CFG, nets=nets,
-                            images=False)
+                            images=False, robot=FAST_ROBOT)
         first = episodes[name][1]
         assert again.compile_seconds == 0.0  # cached executable, compile reported apart
         for a, b in zip(jax.tree_util.tree_leaves(first.record),

@@ -29,6 +29,11 @@ from lgas_jax._src.scene.scene import make_scene
 from lgas_jax._src.sensing.labels import FREE
 from lgas_jax._src.sensing.views import initial_viewpoint
 
+from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+
+# robot time from straight joint segments: these tests check the episodes, not the planner
+FAST_ROBOT = RobotTimeModel(plan_motions=False)
+
 GRID = lg.GridConfig(voxel=0.04)
 CAM = lg.CameraConfig(width=40, height=24)
 CFG = SensingConfig(
@@ -223,7 +228,7 @@ def episodes():
         sc = scenes[i]
         text, _, _ = lg.make_prompt(jax.random.PRNGKey(100 + i), sc, grid=GRID)
         out.append((sc, text, run_episode(jax.random.PRNGKey(7 + i), sc, text, "Random", cfg=CFG,
-                                          images=False)))
+                                          images=False, robot=FAST_ROBOT)))
     return out
 
 
@@ -268,7 +273,8 @@ def test_relocated_objects_occlude_and_are_rendered(episodes):
 @pytest.mark.slow  # one episode compile: minutes on 2 shared cores
 def test_same_seed_same_episode(episodes):
     sc, text, res = episodes[0]
-    again = run_episode(jax.random.PRNGKey(7), sc, text, "Random", cfg=CFG, images=False)
+    again = run_episode(jax.random.PRNGKey(7), sc, text, "Random", cfg=CFG,
+                        images=False, robot=FAST_ROBOT)
     for a, b in zip(jax.tree_util.tree_leaves(res.record), jax.tree_util.tree_leaves(again.record)):
         np.testing.assert_array_equal(a, b)
 
@@ -291,7 +297,8 @@ def test_full_shelf_objects_stay_and_the_episode_ends():
     assert bool(contained(sc, tol=1e-4))
     roi = roi_for(sc, 12, "behind", GRID)
     cfg = CFG.replace(grasp=None)  # any visible object may be chosen: the search is what fails
-    res = run_episode(jax.random.PRNGKey(3), sc, roi, "Random", cfg=cfg, images=False)
+    res = run_episode(jax.random.PRNGKey(3), sc, roi, "Random", cfg=cfg,
+                      images=False, robot=FAST_ROBOT)
     rec = res.record
     assert res.unique_viewpoints >= 1 and not res.success
     assert res.objects_moved == 0 and res.placements == []
@@ -301,7 +308,8 @@ def test_full_shelf_objects_stay_and_the_episode_ends():
         np.testing.assert_array_equal(res.scene_at(s).obj_pos, sc.obj_pos)
     # the default, "shelf_or_staging": with no spot on the board, objects leave the shelf
     staged = run_episode(jax.random.PRNGKey(3), sc, roi, "Random",
-                         cfg=cfg.replace(relocation="shelf_or_staging"), images=False)
+                         cfg=cfg.replace(relocation="shelf_or_staging"), images=False,
+                         robot=FAST_ROBOT)
     assert staged.objects_moved > 0
     assert all(p["to"] is None for p in staged.placements)
     assert staged.placement_failures == int(staged.record.place_tries) >= staged.objects_moved

@@ -25,6 +25,11 @@ from lgas_jax._src.robot.recording import (RecordingError, load_recording, recor
                                            replay, replay_mismatches, save_recording)
 from lgas_jax._src.robot.session import SensingSession
 
+from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+
+# robot time from straight joint segments: these tests check the episodes, not the planner
+FAST_ROBOT = RobotTimeModel(plan_motions=False)
+
 GRID = lg.GridConfig(voxel=0.04)
 CAM = lg.CameraConfig(width=80, height=45)
 # staging: the replayed session orders every visible object; relocated ones would stay in view;
@@ -54,7 +59,8 @@ def recorded(scenes, roi_net, tmp_path_factory):
         sc = scenes[i]
         text, _, _ = lg.make_prompt(jax.random.PRNGKey(100 + i), sc, grid=GRID)
         key = jax.random.PRNGKey(7 + i)
-        res = run_episode(key, sc, text, cfg=cfg, nets={"roi": roi_net}, images=False)
+        res = run_episode(key, sc, text, cfg=cfg, nets={"roi": roi_net},
+                          images=False, robot=FAST_ROBOT)
         path = save_recording(d / f"ep{i}.npz", record_episode(key, sc, res, cfg))
         out.append((sc, key, cfg, res, load_recording(path)))
     return out

@@ -161,3 +161,20 @@ def test_load_scorenet_shipped_or_clear_error():
                 ckpt.load_scorenet(kind)
     with pytest.raises(ValueError, match="kind"):
         ckpt.load_scorenet("vpformer")
+
+
+def test_fine_tune_starts_from_the_given_weights(learned, tmp_path):
+    """init=: the run starts from those weights (a negligible step keeps the learned net's
+    held-out RMSE; a random start is far worse), and a net of another shape is refused."""
+    meta, out, test = learned
+    train, val, _ = by_scene(make_synthetic(jax.random.PRNGKey(0), 1000))
+    still = T.TrainConfig(lr=1e-9, batch=32, epochs=1, patience=1, seed=3)
+    tuned = T.fit(train, val, tmp_path / "ft", "roi", CFG, still, test=test, progress=False,
+                  init=str(out))
+    assert tuned["test"]["rmse_points"] == pytest.approx(meta["test"]["rmse_points"], rel=0.05)
+    assert tuned["init_weights"] == ckpt.read_meta(out)["sha256"]
+    fresh = T.fit(train, val, tmp_path / "fresh", "roi", CFG, still, test=test, progress=False)
+    assert fresh["test"]["rmse_points"] > 1.2 * meta["test"]["rmse_points"]
+    other = NetConfig(**dict(TINY_NET, channels=(4, 4)))
+    with pytest.raises(ValueError, match="init weights"):
+        T.fit(train, val, tmp_path / "bad", "roi", other, still, progress=False, init=str(out))

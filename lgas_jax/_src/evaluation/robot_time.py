@@ -22,6 +22,8 @@ leave -- is left out of the collision checks (its own sweep is not checked). A m
 that cannot be planned -- no IK for a viewpoint, a start or goal in collision, RRT-Connect out
 of time -- is counted in ``failed`` and listed in ``plans``; it adds the straight joint-space
 duration (a lower bound) so the total stays a number, and the episode row says how many failed.
+``RobotTimeModel(plan_motions=False)`` times every motion as that straight segment without
+planning or collision checks: a lower bound for quick runs (no OMPL, no MuJoCo model).
 Host-side (NumPy, OMPL, MuJoCo) on one episode's record.
 """
 
@@ -48,7 +50,8 @@ class RobotTimeModel:
     capture_s: one image (each new viewpoint and each re-observation after a removal);
     grasp_s: close the gripper on an object; release_s: open it; stage_q: the staging
     configuration (7,) where removed objects wait; seed: RRT-Connect's seed (per motion it is
-    seed + the motion's index, so an episode's time is reproducible).
+    seed + the motion's index, so an episode's time is reproducible); plan_motions: False
+    times each motion as the straight joint-space segment, unplanned (a lower bound, fast).
     """
 
     capture_s: float = 0.5
@@ -57,6 +60,7 @@ class RobotTimeModel:
     stage_q: tuple = STAGE_Q
     motion: MotionConfig = MotionConfig()
     seed: int = 0
+    plan_motions: bool = True
 
     def __post_init__(self):
         for name in ("capture_s", "grasp_s", "release_s"):
@@ -65,11 +69,12 @@ class RobotTimeModel:
             raise ValueError(f"RobotTimeModel.stage_q must be 7 finite joint angles, got "
                              f"{self.stage_q!r}")
         check_type("RobotTimeModel", "motion", self.motion, MotionConfig, error=TypeError)
+        check_type("RobotTimeModel", "plan_motions", self.plan_motions, bool, error=TypeError)
 
     def to_dict(self) -> dict:
         return dict(capture_s=self.capture_s, grasp_s=self.grasp_s, release_s=self.release_s,
                     stage_q=list(self.stage_q), seed=self.seed,
-                    motion=dataclasses.asdict(self.motion))
+                    motion=dataclasses.asdict(self.motion), plan_motions=self.plan_motions)
 
 
 ROBOT = RobotTimeModel()
@@ -95,6 +100,12 @@ class _Timer:
             self.plans.append(dict(label=label, status="no configuration", seconds=0.0,
                                    ok=False))
             return
+        if self.arm is None:  # plan_motions False: the straight segment, unplanned
+            secs = self.straight(q_from, q_to, m.motion)
+            self.parts[part] += secs
+            self.plans.append(dict(label=label, status="straight, not planned",
+                                   seconds=float(secs), ok=True, waypoints=2))
+            return
         plan = self.arm.plan(q_from, q_to, m.motion, m.seed + len(self.plans), tuple(away))
         secs = plan.duration if plan.ok else self.straight(q_from, q_to, m.motion)
         self.failed += 0 if plan.ok else 1
@@ -113,7 +124,7 @@ def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, a
     visiting order (None where no IK was found); phases: per viewpoint, the removals made there
     in order, each (slot, q_pre (7,), q_grasp (7,), place), the q None where no grasp was
     found, place None (staged) or (pos (3,) the object's new centre, q_pre_place (7,),
-    q_place (7,)). arm: an ``ArmScene`` of ``scene`` to reuse.
+    q_place (7,)). arm: an ``ArmScene`` of ``scene`` to reuse (unused without planning).
     Returns {"move", "pick_place", "restore", "capture", "gripper", "total" (s), "failed"
     (motions not planned), "plans" (each motion: label, status, seconds, ok)}.
     """
@@ -123,7 +134,10 @@ def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, a
         raise ValueError(f"phases ({len(phases)}) must give one list of removals per view "
                          f"({len(q_views)})")
     m = model
-    arm = ArmScene(scene) if arm is None else arm
+    if not m.plan_motions:
+        arm = None
+    elif arm is None:
+        arm = ArmScene(scene)
     t = _Timer(arm, m)
     stage = np.asarray(m.stage_q, np.float64)
     origin = np.asarray(scene.obj_pos, np.float64)
@@ -150,7 +164,8 @@ def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, a
                 t.move("pick_place", f"view {i}: carry {slot}", pre, pre_place, held)
                 t.move("pick_place", f"view {i}: set down {slot}", pre_place, at_place, held)
                 t.const("gripper", m.release_s)
-                arm.move_object(slot, pos)
+                if arm is not None:
+                    arm.move_object(slot, pos)
                 t.move("pick_place", f"view {i}: leave {slot}", at_place, pre_place, held)
                 last = pre_place
             t.move("pick_place", f"view {i}: back to view", last, q, away)
@@ -173,7 +188,8 @@ def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, a
                 t.move("restore", f"view {i}: carry back {slot}", pre_place, pre, held)
             t.move("restore", f"view {i}: place {slot}", pre, grasp, held)
             t.const("gripper", m.release_s)
-            arm.move_object(slot, origin[slot])
+            if arm is not None:
+                arm.move_object(slot, origin[slot])
             t.move("restore", f"view {i}: leave {slot}", grasp, pre, held)
             cur = pre if pre is not None else cur
         q = cur

@@ -77,6 +77,11 @@ def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, me
     return exe, time.perf_counter() - t0
 
 
+def clear_compiled() -> None:
+    """Forget every compiled episode program (frees its memory; the next call compiles again)."""
+    _COMPILED.clear()
+
+
 def check_compiler_options(options: dict | None) -> dict | None:
     """options (XLA compiler options, {name: value}) or None; ValueError naming a bad one.
 

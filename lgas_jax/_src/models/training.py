@@ -256,10 +256,13 @@ def _batch_message(n_train: int, batch: int) -> str:
 def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = TrainConfig(),
         test=None, data_checksum: str | None = None, extra_meta: dict | None = None,
         resume: bool = True, progress: bool = True, devices: int | None = None,
-        mesh=None, restart: bool = False, log=None) -> dict:
+        mesh=None, restart: bool = False, log=None, init: str | None = None) -> dict:
     """Train ``kind`` ("roi" | "scene") on Samples ``train``, select on ``val``; returns the
     best model's metadata (val metrics, and test metrics when ``test`` is given).
 
+    init: start from these weights instead of a random net (fine-tuning): a checkpoint path
+    (``load_checkpoint``), or "shipped" for the weights in lgas_jax/weights/; the net must have
+    this net_cfg's shapes.
     With ``resume`` a run directory that already holds epoch checkpoints continues from the
     latest (its settings and data checksum must match); without it such a directory is an error.
     devices / mesh: data-parallel over this many devices (``distributed.make_mesh``) or over
@@ -271,11 +274,36 @@ def fit(train, val, out_dir, kind: str, net_cfg: NetConfig, cfg: TrainConfig = T
     """
     with fileio.folder_lock(out_dir, "train"):
         return _fit(train, val, out_dir, kind, net_cfg, cfg, test, data_checksum, extra_meta,
-                    resume, progress, devices, mesh, restart, log or (lambda m: None))
+                    resume, progress, devices, mesh, restart, log or (lambda m: None), init)
+
+
+def _initial_variables(net, kind: str, key, init, mean_target: float):
+    """(variables, sha256 of the weights started from or None): random, or ``init``'s."""
+    if init is None:
+        variables = init_variables(net, key)
+        # start at the predict-the-mean baseline: output bias = logit(mean target)
+        m = min(max(mean_target, 0.01), 0.99)
+        variables["params"]["head_net"]["out"]["bias"] = jnp.full(
+            (1,), math.log(m / (1 - m)), jnp.float32)
+        return variables, None
+    from lgas_jax._src.models.checkpoint import (WEIGHT_FILES, load_checkpoint, load_scorenet,
+                                                 weights_dir)
+
+    if init == "shipped":
+        start, variables = load_scorenet(kind)
+        meta = read_meta(os.path.join(weights_dir(), WEIGHT_FILES[kind]))
+    else:
+        start, variables = load_checkpoint(init)
+        meta = read_meta(init)
+    if meta.get("kind") != kind or start.cfg != net.cfg:
+        raise ValueError(f"init weights {init!r} are a {meta.get('kind')!r} net with "
+                         f"{start.cfg.to_dict()}, not the {kind!r} net {net.cfg.to_dict()} "
+                         f"this run trains")
+    return jax.tree_util.tree_map(jnp.asarray, variables), meta.get("sha256")
 
 
 def _fit(train, val, out_dir, kind, net_cfg, cfg, test, data_checksum, extra_meta, resume,
-         progress, devices, mesh, restart, log) -> dict:
+         progress, devices, mesh, restart, log, init=None) -> dict:
     mesh = distributed.resolve_mesh(devices, mesh)
     _check_batch(cfg.batch, mesh)
     net = make_net(kind, net_cfg)
@@ -305,11 +333,10 @@ def _fit(train, val, out_dir, kind, net_cfg, cfg, test, data_checksum, extra_met
                      train_mean_target=mean_target, devices=1 if mesh is None else mesh.size)
 
     key = jax.random.PRNGKey(cfg.seed)
-    variables = init_variables(net, jax.random.fold_in(key, 0))
-    # start at the predict-the-mean baseline: output bias = logit(mean target)
-    m = min(max(mean_target, 0.01), 0.99)
-    variables["params"]["head_net"]["out"]["bias"] = jnp.full((1,), math.log(m / (1 - m)),
-                                                              jnp.float32)
+    variables, init_sha = _initial_variables(net, kind, jax.random.fold_in(key, 0), init,
+                                             mean_target)
+    if init_sha is not None:
+        base_meta["init_weights"] = init_sha
     params, batch_stats = variables["params"], variables["batch_stats"]
     opt_state = tx.init(params)
     best = jax.device_get({"params": params, "batch_stats": batch_stats})  # host copy: the

@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from lgas_jax._src.interface.cli import options
 from lgas_jax._src.interface.cli.errors import UsageError
 from lgas_jax._src.interface.cli.text import vec_text
 
@@ -44,6 +45,7 @@ def add_args(p) -> None:
                         "RS-RB, RS-NB, S-VB, S-NB, IG, Oracle, Random (default: ours)")
     p.add_argument("--width", type=int, default=320, help="camera width in pixels (320)")
     p.add_argument("--height", type=int, default=180, help="camera height in pixels (180)")
+    options.add_robot_time(p)
     p.add_argument("--no-progress", action="store_true", help="no elapsed-time bar on stderr")
 
 
@@ -165,7 +167,7 @@ def run(args) -> int:
     with _ticker("compiling and running the episode",
                  not args.no_progress and sys.stderr.isatty()):
         res = run_episode(jax.random.PRNGKey(args.seed), scene, roi, method.name, cfg=cfg,
-                          images=False)
+                          images=False, robot=options.robot_from_args(args))
     _say(f"episode planned in {res.planning_seconds:.2f} s (+ {res.compile_seconds:.1f} s "
          f"compile, once per process)")
 
@@ -196,7 +198,7 @@ def run(args) -> int:
     _say(f"{verdict}: {100 * res.final_coverage:.1f}% of the ROI observed (c_max "
          f"{100 * cfg.c_max:.0f}%) with {res.unique_viewpoints} viewpoint(s) and "
          f"{res.objects_moved} removal(s) of {res.distinct_objects_moved} distinct object(s), "
-         f"each put back; robot time (planned motions) {res.robot_seconds:.1f} s"
+         f"each put back; robot time ({args.robot_time} motions) {res.robot_seconds:.1f} s"
          + (f"; {res.robot_breakdown['failed']} motion(s) could not be planned"
             if res.robot_breakdown.get("failed") else "")
          + (f"; {res.grasp_skipped} object(s) skipped: the arm could not grasp them"

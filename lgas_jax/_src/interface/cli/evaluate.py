@@ -70,6 +70,7 @@ def add_args(p) -> None:
                         "on an H100: see BENCHMARKS.md)")
     p.add_argument("--allow-untrained", action="store_true",
                    help="run learned methods with random nets when no weights are shipped")
+    options.add_robot_time(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -140,6 +141,7 @@ def cmd_evaluate(args, command: str | None = None) -> int:
         log=lambda m: print(f"lgas evaluate: {m}", file=sys.stderr, flush=True),
         cfg=cfg, batch_size=args.batch_size, timing=args.timing,
         allow_untrained=args.allow_untrained, progress=not args.no_progress,
+        robot=options.robot_from_args(args),
         devices=args.devices, compile_workers=args.compile_workers,
         xla_options=xla_options_from_args(getattr(args, "xla_option", [])))
     print(report.markdown_table(res))

@@ -33,6 +33,22 @@ def add_progress(p):
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+ROBOT_TIMES = ("planned", "straight")
+
+
+def add_robot_time(p):
+    p.add_argument("--robot-time", choices=ROBOT_TIMES, default="planned",
+                   help="robot time from RRT-Connect motions (planned, default) or from straight "
+                        "joint-space segments (straight: unplanned, a lower bound, faster)")
+
+
+def robot_from_args(args):
+    """The RobotTimeModel that ``--robot-time`` selects (planned when the flag is absent)."""
+    from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+
+    return RobotTimeModel(plan_motions=getattr(args, "robot_time", "planned") == "planned")
+
+
 def add_restart(p, what: str):
     p.add_argument("--restart", action="store_true",
                    help=f"delete the {what} in --out and start over instead of continuing it")

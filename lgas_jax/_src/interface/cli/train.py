@@ -34,6 +34,9 @@ def add_train_args(p) -> None:
     p.add_argument("--seed", type=int, default=d.seed,
                    help=f"random seed of the initialisation and shuffling ({d.seed})")
     p.add_argument("--epochs", type=int, default=d.epochs, help=f"most epochs ({d.epochs})")
+    p.add_argument("--init", default=None, metavar="WEIGHTS",
+                   help="fine-tune: start from these weights (a checkpoint, a run folder, or "
+                        "'shipped' for lgas_jax/weights/) instead of a random net")
     p.add_argument("--batch", type=int, default=d.batch, help=f"batch size ({d.batch})")
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate ({d.lr:g})")
     p.add_argument("--patience", type=int, default=d.patience,
@@ -96,7 +99,8 @@ def run(args) -> int:
     meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
                           extra_meta={"command": shlex.join(["lgas"] + sys.argv[1:])},
                           resume=not args.no_resume, progress=not args.no_progress,
-                          devices=devices, restart=args.restart, log=_logger("lgas train"))
+                          devices=devices, restart=args.restart, log=_logger("lgas train"),
+                          init=args.init)
     print(json.dumps(_summary(meta), indent=1))
     print(f"best model: {args.out}/best.msgpack + best.json")
     return 0
@@ -132,6 +136,6 @@ def main(argv=None, prog: str = "train/train_scorenet.py") -> dict:
     meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
                           extra_meta={"command": shlex.join(["python", prog] + argv)},
                           resume=not args.no_resume, progress=not args.no_progress, mesh=mesh,
-                          restart=args.restart, log=_logger(prog))
+                          restart=args.restart, log=_logger(prog), init=args.init)
     print(json.dumps(_summary(meta), indent=1))
     return meta

@@ -118,6 +118,7 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
                                                   if e["method"] == "Random"]
 
 
+@pytest.mark.slow  # a second compile of the episode program
 def test_xla_options_compile_their_own_program(result, nets):
     # an option that does not apply on this backend (GPU autotuning) gives the same episodes;
     # the program is compiled anew (options are part of the executable cache key) and recorded
@@ -128,6 +129,10 @@ def test_xla_options_compile_their_own_program(result, nets):
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
                                                   if e["method"] == "Random"]
     assert again.compile_seconds["Random"] > 0 and again.settings["xla_options"] == opts
+    assert result.settings["xla_options"] == {}
+
+
+def test_unknown_xla_option_fails_before_the_episodes(result):
     assert result.settings["xla_options"] == {}
     with pytest.raises(ValueError, match="xla_no_such_option"):
         evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, progress=False,

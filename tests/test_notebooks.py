@@ -15,8 +15,10 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NOTEBOOKS = sorted(glob.glob(os.path.join(ROOT, "notebooks", "*.ipynb")))
-# > 60 s on 2 cores (measured): still in the default run, `-m "not slow"` skips them
-SLOW = {"04_batched_throughput"}
+# minutes each on 2 cores with the arm in the loop: marked slow (the default run and CI run
+# the quick start and the language notebook; `python -m pytest -m slow` runs these)
+SLOW = {"02_data_and_training", "03_planner_and_baselines", "04_batched_throughput",
+        "05_real_robot_loop"}
 EXPECTED = {"00_quickstart", "01_language_and_roi", "02_data_and_training",
             "03_planner_and_baselines", "04_batched_throughput", "05_real_robot_loop"}
 

@@ -60,6 +60,8 @@ def test_rows_and_episodes(result):
             assert e["objects_moved"] == len(slots)
             assert e["distinct_objects_moved"] == len(set(slots))
         for e in eps:
+            assert e["relocated"] + e["staged"] == e["objects_moved"]
+            assert 0 <= e["place_failed"] <= e["place_tries"]
             assert e["total_s"] == pytest.approx(e["planning_s"] + e["robot_s"])
             assert e["planning_s"] > 0 and e["viewpoints"] <= CFG.max_views
             assert e["success"] == (e["final_coverage"] >= CFG.c_max)
@@ -79,6 +81,16 @@ def test_rows_and_episodes(result):
     assert all(result.compile_seconds[m] > 0 for m in ("ours", "Random"))
     st = result.settings
     assert st["startup_wall_seconds"] >= max(st["setup_wall_seconds"], st["compile_wall_seconds"])
+    # the SR per density bin: a row per method, bins from the scenes' densities
+    text = report.markdown_table(result)
+    per_bin = text[text.index("SR (%) per region-density bin"):].splitlines()
+    assert [ln.split(" | ")[0] for ln in per_bin[4:6]] == ["| ours", "| Random"]
+    for r in result.rows:
+        eps = [e for e in result.episodes if e["method"] == r["method"]]
+        line = next(ln for ln in per_bin if ln.startswith(f"| {r['method']} |"))
+        cells = [float(c) for c in line.strip("| ").split(" | ")[1:] if c != "--"]
+        assert min(cells) <= r["sr_percent"] + 1e-9 and max(cells) >= r["sr_percent"] - 1e-9
+        assert len(eps) == 3
 
 
 def test_same_key_same_table_and_episode_timing_agrees(result, nets):

@@ -19,12 +19,14 @@ EPISODE_FIELDS = ("method", "scene", "prompt", "anchor", "direction", "prompt_ok
                   "success", "objects_moved", "distinct_objects_moved", "viewpoints",
                   "coverage0", "final_coverage", "planning_s", "robot_s", "total_s",
                   "robot_move_s", "robot_pick_place_s", "robot_restore_s", "robot_capture_s",
-                  "robot_gripper_s", "robot_failed_plans", "grasp_skipped", "removed")
+                  "robot_gripper_s", "robot_failed_plans", "grasp_skipped", "relocated",
+                  "staged", "place_tries", "place_failed", "removed")
 TABLE_FIELDS = ("method", "episodes", "sr_percent", "objects_moved_mean", "objects_moved_std",
                 "distinct_objects_moved_mean", "distinct_objects_moved_std",
                 "viewpoints_mean", "viewpoints_std", "planning_s_mean", "planning_s_std",
                 "robot_s_mean", "robot_s_std", "total_s_mean", "total_s_std",
                 "final_coverage_mean", "robot_failed_plans", "grasp_skipped_mean",
+                "relocated_mean", "staged_mean", "place_tries_mean", "place_failed_mean",
                 "paper_sr_percent", "paper_objects_moved",
                 "paper_viewpoints", "paper_time_s")
 
@@ -33,6 +35,8 @@ def episode_row(res, task) -> dict:
     """One episode as a flat dict (EPISODE_FIELDS). Planning time = prompt parsing + core."""
     plan = res.planning_seconds + res.parse_seconds
     rb = res.robot_breakdown
+    places = res.placements
+    rec = res.record
     return dict(method=res.method, scene=task.index, prompt=task.prompt, anchor=task.anchor,
                 direction=task.direction, prompt_ok=bool(task.prompt_ok),
                 density=float(task.density), success=bool(res.success),
@@ -45,6 +49,10 @@ def episode_row(res, task) -> dict:
                 robot_pick_place_s=rb["pick_place"], robot_restore_s=rb["restore"],
                 robot_capture_s=rb["capture"], robot_gripper_s=rb["gripper"],
                 robot_failed_plans=int(rb["failed"]), grasp_skipped=int(res.grasp_skipped),
+                relocated=sum(p["to"] is not None for p in places),
+                staged=sum(p["to"] is None for p in places),
+                place_tries=0 if rec is None else int(rec.place_tries),
+                place_failed=int(res.placement_failures),
                 removed=" | ".join(" ".join(str(s) for s in v) for v in res.removed_per_view))
 
 
@@ -66,7 +74,8 @@ def summarize(method: str, episodes: list) -> dict:
         row[name + "_mean"], row[name + "_std"] = _ms([e[col] for e in episodes])
     row["final_coverage_mean"] = _ms([e["final_coverage"] for e in episodes])[0]
     row["robot_failed_plans"] = int(sum(e.get("robot_failed_plans", 0) for e in episodes))
-    row["grasp_skipped_mean"] = _ms([e.get("grasp_skipped", 0) for e in episodes])[0]
+    for name in ("grasp_skipped", "relocated", "staged", "place_tries", "place_failed"):
+        row[name + "_mean"] = _ms([e.get(name, 0) for e in episodes])[0]
     paper = PAPER_TABLE.get(method)
     row.update(paper_sr_percent=paper[0] if paper else None,
                paper_objects_moved=f"{paper[1][0]}±{paper[1][1]}" if paper else None,
@@ -82,13 +91,15 @@ def _pm(row, name, digits=2):
 def markdown_table(res) -> str:
     """Table I as Markdown, ours beside the paper's (§V, Table I), with the run's settings."""
     s = res.settings
+    planned = (s.get("robot") or {}).get("plan_motions", True)
     lines = [f"Table I -- {s['n_scenes']} scenes, timing: {s['timing']}, device: {s['device']}"
              + (f"; UNTRAINED nets: {', '.join(s['untrained_nets'])} (learned rows are not "
                 "meaningful)" if s.get("untrained_nets") else ""), "",
              "| Method | SR (%) | # Obj-moved | # Distinct obj. | # Viewpoints | Planning (s) "
-             "| Robot, planned (s) | Total (s) | Failed motions | Ungraspable skipped "
+             f"| Robot, {'planned' if planned else 'straight'} (s) | Total (s) | Failed motions | Ungraspable skipped "
+             "| Relocated / staged | No board spot "
              "| Paper SR (%) | Paper # Obj-moved | Paper # Viewpoints | Paper time (s) |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in res.rows:
         paper = [str(r[k]) if r[k] is not None else "--" for k in
                  ("paper_sr_percent", "paper_objects_moved", "paper_viewpoints", "paper_time_s")]
@@ -97,6 +108,8 @@ def markdown_table(res) -> str:
                      f"{_pm(r, 'planning_s')} | "
                      f"{_pm(r, 'robot_s', 1)} | {_pm(r, 'total_s', 1)} | "
                      f"{r['robot_failed_plans']} | {r['grasp_skipped_mean']:.2f} | "
+                     f"{r['relocated_mean']:.2f} / {r['staged_mean']:.2f} | "
+                     f"{r['place_failed_mean']:.2f} of {r['place_tries_mean']:.2f} | "
                      + " | ".join(paper)
                      + " |")
     lines += ["", f"Prompts whose parse grounded elsewhere (generated ROI used): "
@@ -106,12 +119,43 @@ def markdown_table(res) -> str:
               "different objects removed. Planning = prompt "
               "parsing + the jitted episode, compile excluded"
               + (" (batched: chunk wall time / scenes in the chunk)" if s["timing"] == "batched"
-                 else "") + "; robot time: every arm motion planned with RRT-Connect and "
-              "timed under the joint limits, constants for the gripper and the captures "
+                 else "") + ("; robot time: every arm motion planned with RRT-Connect and "
+                             "timed under the joint limits" if planned else
+                             "; robot time: every arm motion timed as its straight joint "
+                             "segment, unplanned (a lower bound)")
+              + ", constants for the gripper and the captures "
               "(robot_time.py). Failed motions: motions that could not be planned (all episodes;"
               " each adds its straight joint-space time). Ungraspable skipped: objects per "
-              "episode the removal policy would have taken but the arm could not grasp."]
+              "episode the removal policy would have taken but the arm could not grasp. "
+              "Relocated / staged: removals per episode put on the board / carried out of the "
+              "shelf; no board spot: placement searches per episode that found none, of those "
+              "run."]
+    lines += [""] + density_sr_table(res)
     return "\n".join(lines) + "\n"
+
+
+def density_sr_table(res, n_bins: int = 4) -> list:
+    """Markdown lines: SR (%) of every method per region-density bin (``density_bins``,
+    quartiles of the scenes' densities)."""
+    scenes = {e["scene"]: e["density"] for e in res.episodes}
+    if not scenes:
+        return []
+    ids = sorted(scenes)
+    edges, idx = density_bins([scenes[i] for i in ids], n_bins)
+    bin_of = dict(zip(ids, idx))
+    n_b = edges.size - 1
+    head = " | ".join(f"{edges[b]:.0f}-{edges[b + 1]:.0f} ({int(np.sum(idx == b))})"
+                      for b in range(n_b))
+    lines = ["SR (%) per region-density bin (objects / m³; scenes per bin):", "",
+             f"| Method | {head} |", "|---|" + "---:|" * n_b]
+    for r in res.rows:
+        eps = [e for e in res.episodes if e["method"] == r["method"]]
+        cells = []
+        for b in range(n_b):
+            hit = [e["success"] for e in eps if bin_of[e["scene"]] == b]
+            cells.append(f"{100 * np.mean(hit):.0f}" if hit else "--")
+        lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _csv(rows, fields) -> bytes:

@@ -168,15 +168,26 @@ def grasp_poses(scene: Scene, cfg: GraspConfig | None = None):
     return pose(tcp), pose(tcp - cfg.retreat * a), fits
 
 
+def box_half_widths(scene: Scene):
+    """(K, 3) half widths of every slot's exact world axis-aligned box."""
+    types = jnp.asarray(scene.slot_types)
+    rot = quat_to_mat(scene.obj_quat)
+    eye = jnp.eye(3)
+    return jnp.stack([half_extent(types, scene.obj_size, rot, eye[i]) for i in range(3)], -1)
+
+
+def object_boxes(scene: Scene):
+    """Exact world axis-aligned boxes of every slot: (lo (K, 3), hi (K, 3))."""
+    h = box_half_widths(scene)
+    return scene.obj_pos - h, scene.obj_pos + h
+
+
 def way_out(scene: Scene, active, cfg: GraspConfig | None = None):
     """(K, 2) bool: object k can slide out to the opening after a front / top grasp without its
     axis-aligned box meeting that of another object present (``active`` (K,)); see module doc."""
     cfg = GraspConfig() if cfg is None else cfg
-    types = jnp.asarray(scene.slot_types)
-    rot = quat_to_mat(scene.obj_quat)
     p = scene.obj_pos
-    eye = jnp.eye(3)
-    h = jnp.stack([half_extent(types, scene.obj_size, rot, eye[i]) for i in range(3)], -1)
+    h = box_half_widths(scene)
     lo, hi = p - h, p + h
     tol = 0.002
     k = len(p)

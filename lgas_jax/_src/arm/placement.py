@@ -34,7 +34,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from lgas_jax._src.arm.grasp import ANGLE_TOL, POS_TOL, half_extent, tcp_forward, tcp_ik_from
+from lgas_jax._src.arm.grasp import (ANGLE_TOL, POS_TOL, half_extent, object_boxes, tcp_forward,
+                                     tcp_ik_from)
 from lgas_jax._src.geometry.primitives import slab_intersect
 from lgas_jax._src.runtime.checks import check_int, check_number
 from lgas_jax._src.scene.scene import Scene, _obb_overlap, quat_to_mat
@@ -109,15 +110,6 @@ def footprints(scene: Scene):
     half = jnp.stack([half_extent(types, scene.obj_size, rot, e1),
                       half_extent(types, scene.obj_size, rot, e2)], -1)
     return half, jnp.arctan2(e1[:, 1], e1[:, 0])
-
-
-def object_boxes(scene: Scene):
-    """Exact world axis-aligned boxes of every slot: (lo (K, 3), hi (K, 3))."""
-    types = jnp.asarray(scene.slot_types)
-    rot = quat_to_mat(scene.obj_quat)
-    eye = jnp.eye(3)
-    h = jnp.stack([half_extent(types, scene.obj_size, rot, eye[i]) for i in range(3)], -1)
-    return scene.obj_pos - h, scene.obj_pos + h
 
 
 def _box_lattice(lo, hi, n: int):

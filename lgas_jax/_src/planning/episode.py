@@ -291,17 +291,18 @@ def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
                                  cfg.min_visible_points, graspable=can)
 
         slot, found = pick(jnp.zeros(k_slots, bool))
-        none = Placement(ok=jnp.bool_(False), pos=cur.obj_pos[jnp.maximum(slot, 0)],
-                         q=jnp.zeros((2, 7)), valid=jnp.int32(0))
+        at = jnp.maximum(slot, 0)  # an index to read at when nothing was found (slot -1)
+        none = Placement(ok=jnp.bool_(False), pos=cur.obj_pos[at], q=jnp.zeros((2, 7)),
+                         valid=jnp.int32(0))
         if cfg.relocation == "staging":
-            return slot, found, q[jnp.maximum(slot, 0)], none, rec
+            return slot, found, q[at], none, rec
         if cfg.relocation == "shelf_or_staging":  # no spot on the board: out to staging
-            place = find_placement(key, cur, jnp.maximum(slot, 0), q[jnp.maximum(slot, 0)],
-                                   state, view, roi_box, cfg.placement, cfg.grasp)
+            place = find_placement(key, cur, at, q[at], state, view, roi_box, cfg.placement,
+                                   cfg.grasp)
             place = place.replace(ok=place.ok & found)
             rec = rec.replace(place_tries=rec.place_tries + found.astype(jnp.int32),
                               place_failed=rec.place_failed + (found & ~place.ok))
-            return slot, found, q[jnp.maximum(slot, 0)], place, rec
+            return slot, found, q[at], place, rec
 
         # no spot for the chosen object: it stays, and the policy takes the next one
         def p_cond(c):

@@ -66,6 +66,7 @@ def test_bench_runs_a_script(tmp_path):
     assert "blocking scores" in table and "NumPy" in table
 
 
+@pytest.mark.slow  # compiles every integration layout
 def test_integration_layout_study_runs_and_agrees(tmp_path):
     """bench/integrate_forms.py end to end on a tiny batch: every layout of the integration
     rule gives the shipped form's labels, timed (the GPU-only Pallas forms aside)."""

@@ -93,6 +93,7 @@ def test_rows_and_episodes(result):
         assert len(eps) == 3
 
 
+@pytest.mark.slow  # compiles the one-episode program too
 def test_same_key_same_table_and_episode_timing_agrees(result, nets):
     again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
                      progress=False, timing="episode", robot=FAST_ROBOT)

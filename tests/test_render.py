@@ -201,6 +201,7 @@ def test_tiled_cpu_path_equals_full_path(scenes):
                  render_jit(s, initial_viewpoint(s), big, tiled=False))
 
 
+@pytest.mark.slow  # the tiled renderer compiled again under vmap
 def test_tiled_path_under_vmap(scenes):
     """The tiled path batched over scenes and over viewpoints equals the full path."""
     from lgas_jax._src.sensing.render import render_jit

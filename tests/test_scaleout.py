@@ -46,6 +46,7 @@ def runs(tmp_path_factory):
     return (one, out1), (four, out4)
 
 
+@pytest.mark.slow  # generation and training in two processes: minutes on 2 cores
 def test_dataset_bit_identical_on_4_devices(runs):
     (one, _), (four, _) = runs
     m1, m4 = one["manifest"], four["manifest"]
@@ -54,6 +55,7 @@ def test_dataset_bit_identical_on_4_devices(runs):
     assert m1 == m4  # same scene ids, splits and counts too
 
 
+@pytest.mark.slow  # shares the 4-device run of the test above
 def test_training_on_4_devices_matches_1(runs):
     (one, out1), (four, out4) = runs
     _, raw1 = ckpt.read_checkpoint(out1 / "train" / "epoch_0001")

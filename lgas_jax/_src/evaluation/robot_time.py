@@ -72,9 +72,12 @@ class RobotTimeModel:
         check_type("RobotTimeModel", "plan_motions", self.plan_motions, bool, error=TypeError)
 
     def to_dict(self) -> dict:
-        return dict(capture_s=self.capture_s, grasp_s=self.grasp_s, release_s=self.release_s,
-                    stage_q=list(self.stage_q), seed=self.seed,
-                    motion=dataclasses.asdict(self.motion), plan_motions=self.plan_motions)
+        out = dict(capture_s=self.capture_s, grasp_s=self.grasp_s, release_s=self.release_s,
+                   stage_q=list(self.stage_q), seed=self.seed,
+                   motion=dataclasses.asdict(self.motion))
+        if not self.plan_motions:  # planned runs record as before, so their journals resume
+            out["plan_motions"] = False
+        return out
 
 
 ROBOT = RobotTimeModel()

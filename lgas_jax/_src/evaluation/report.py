@@ -74,14 +74,20 @@ def summarize(method: str, episodes: list) -> dict:
         row[name + "_mean"], row[name + "_std"] = _ms([e[col] for e in episodes])
     row["final_coverage_mean"] = _ms([e["final_coverage"] for e in episodes])[0]
     row["robot_failed_plans"] = int(sum(e.get("robot_failed_plans", 0) for e in episodes))
-    for name in ("grasp_skipped", "relocated", "staged", "place_tries", "place_failed"):
-        row[name + "_mean"] = _ms([e.get(name, 0) for e in episodes])[0]
+    row["grasp_skipped_mean"] = _ms([e.get("grasp_skipped", 0) for e in episodes])[0]
+    for name in ("relocated", "staged", "place_tries", "place_failed"):
+        vals = [e.get(name) for e in episodes]  # None: rows of a run journalled without them
+        row[name + "_mean"] = None if any(v is None for v in vals) else _ms(vals)[0]
     paper = PAPER_TABLE.get(method)
     row.update(paper_sr_percent=paper[0] if paper else None,
                paper_objects_moved=f"{paper[1][0]}±{paper[1][1]}" if paper else None,
                paper_viewpoints=f"{paper[2][0]}±{paper[2][1]}" if paper else None,
                paper_time_s=f"{paper[3][0]}±{paper[3][1]}" if paper else None)
     return row
+
+
+def _num(x, digits=2):
+    return "--" if x is None else f"{x:.{digits}f}"
 
 
 def _pm(row, name, digits=2):
@@ -108,8 +114,8 @@ def markdown_table(res) -> str:
                      f"{_pm(r, 'planning_s')} | "
                      f"{_pm(r, 'robot_s', 1)} | {_pm(r, 'total_s', 1)} | "
                      f"{r['robot_failed_plans']} | {r['grasp_skipped_mean']:.2f} | "
-                     f"{r['relocated_mean']:.2f} / {r['staged_mean']:.2f} | "
-                     f"{r['place_failed_mean']:.2f} of {r['place_tries_mean']:.2f} | "
+                     f"{_num(r['relocated_mean'])} / {_num(r['staged_mean'])} | "
+                     f"{_num(r['place_failed_mean'])} of {_num(r['place_tries_mean'])} | "
                      + " | ".join(paper)
                      + " |")
     lines += ["", f"Prompts whose parse grounded elsewhere (generated ROI used): "
@@ -129,7 +135,7 @@ def markdown_table(res) -> str:
               "episode the removal policy would have taken but the arm could not grasp. "
               "Relocated / staged: removals per episode put on the board / carried out of the "
               "shelf; no board spot: placement searches per episode that found none, of those "
-              "run."]
+              "run (--: some episodes were recorded before these counts were kept)."]
     lines += [""] + density_sr_table(res)
     return "\n".join(lines) + "\n"
 

@@ -22,23 +22,14 @@ def no_persistent_cache_in_this_process():
     cli_main._enable_compile_cache = saved
 
 
-FREE_ABOVE_GIB = 8.0  # resident memory above which a module's end frees the compiled programs
-
-
-def _resident_gib() -> float:
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**30
-
-
 @pytest.fixture(autouse=True, scope="module")
-def compiled_programs_freed_when_memory_grows():
-    """At a module's end, drop every compiled program once the process holds more than
-    FREE_ABOVE_GIB: the suite compiles hundreds of programs (episodes with the arm among
-    them), and kept all session they fill a CI machine's memory. Below it they stay, so later
-    modules reuse them instead of compiling again."""
+def compiled_programs_freed_after_each_module():
+    """Drop every compiled program when a test module ends. The suite compiles hundreds of
+    programs (episodes with the arm among them); kept for the whole session, the test process
+    segfaulted inside a later XLA compile on the 2-core CI machine (twice, at different
+    tests); with this fixture the whole suite ran through. A later module that needs a
+    program again compiles it again."""
     yield
-    if not os.path.exists("/proc/self/statm") or _resident_gib() < FREE_ABOVE_GIB:
-        return
     import gc
 
     from lgas_jax._src.evaluation.runner import clear_compiled

@@ -22,7 +22,7 @@ import numpy as np
 from flax import struct
 
 from lgas_jax._src.runtime import distributed
-from lgas_jax._src.runtime.checks import check_int, check_number
+from lgas_jax._src.runtime.checks import check_choice, check_int, check_number
 from lgas_jax._src.geometry.camera import CameraConfig
 from lgas_jax._src.language.roi import roi_box, roi_mask, roi_nonempty
 from lgas_jax._src.data.samples import Samples
@@ -68,9 +68,7 @@ class SampleConfig:
         for name in ("max_history", "max_removed"):
             check_int("SampleConfig", name, getattr(self, name), 0)
         check_number("SampleConfig", "roi_focus", self.roi_focus, 0.0, 1.0)
-        if self.relocation not in RELOCATIONS:
-            raise ValueError(f"SampleConfig.relocation must be one of {RELOCATIONS}, got "
-                             f"{self.relocation!r}")
+        check_choice("SampleConfig", "relocation", self.relocation, RELOCATIONS)
 
     @property
     def per_scene(self) -> int:

@@ -177,13 +177,13 @@ def robot_seconds(scene, q_v0, q_views, phases, model: RobotTimeModel = ROBOT, a
         for slot, pre, grasp, place in reversed(removals):  # line 17: put every object back
             if place is None:
                 away.remove(slot)
-            held = away + [slot]
-            if place is None:
+                held = away + [slot]
                 t.move("restore", f"view {i}: fetch {slot}", cur, stage, held)
                 t.const("gripper", m.grasp_s)
                 t.move("restore", f"view {i}: carry back {slot}", stage, pre, held)
             else:
                 pos, pre_place, at_place = place
+                held = away + [slot]
                 t.move("restore", f"view {i}: fetch {slot}", cur, pre_place, away)
                 t.move("restore", f"view {i}: pick up {slot}", pre_place, at_place, held)
                 t.const("gripper", m.grasp_s)

@@ -148,6 +148,14 @@ def test_cli_on_generated_dataset(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["kind"] == "scene"
     net, _ = ckpt.load_checkpoint(tmp_path / "run")
     assert isinstance(net, nets.ScoreNet)
+    # --score-only: the same held-out numbers from the weights alone, nothing trained
+    capsys.readouterr()
+    scored = main(["--data", str(data), "--kind", "scene", "--score-only", str(tmp_path / "run")])
+    for k in ("rmse_points", "spearman", "n"):
+        assert scored[k] == pytest.approx(meta["test"][k], rel=1e-5), k
+    assert json.loads(capsys.readouterr().out)["split"] == "test"
+    with pytest.raises(ValueError, match="not a 'roi' net"):
+        T.heldout_metrics(data, "roi", str(tmp_path / "run"))
 
 
 def test_load_scorenet_shipped_or_clear_error():

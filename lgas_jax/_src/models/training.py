@@ -29,7 +29,7 @@ from lgas_jax._src.runtime.checks import check_choice, check_int, check_number
 from lgas_jax._src.data import samples as samples_lib
 from lgas_jax._src.models.checkpoint import (CheckpointError, read_checkpoint, read_meta,
                                       restore_into, save_checkpoint, variables_template)
-from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
+from lgas_jax._src.models.nets import NETS, NetConfig, init_variables, make_net
 
 TARGETS = {"roi": "coverage", "scene": "scene_coverage"}
 
@@ -464,5 +464,27 @@ def train_from_dir(data_dir, out_dir, kind: str, cfg: TrainConfig = TrainConfig(
                    **kw)
 
 
-__all__ = ["TrainConfig", "fit", "train_from_dir", "regression_metrics", "spearman",
+def heldout_metrics(data_dir, kind: str, weights="shipped", split: str = "test",
+                    batch: int = 64) -> dict:
+    """``regression_metrics`` of trained weights on one split of a dataset directory, against
+    the train split's mean: how shipped (``"shipped"``) or fine-tuned nets (a checkpoint path)
+    do on another task's held-out scenes, without training."""
+    from lgas_jax._src.models.checkpoint import load_checkpoint, load_scorenet
+
+    check_choice("heldout_metrics", "kind", kind, tuple(TARGETS))
+    check_choice("heldout_metrics", "split", split, samples_lib.SPLITS)
+    net, variables = load_scorenet(kind) if weights == "shipped" else load_checkpoint(weights)
+    if not isinstance(net, NETS[kind]):
+        raise ValueError(f"weights {weights!r} are a {type(net).__name__}, not a {kind!r} net")
+    data = _check_samples(samples_lib.load_split(data_dir, split), split, net.cfg)
+    mean_target = float(np.mean(getattr(samples_lib.load_split(data_dir, "train"),
+                                        TARGETS[kind])))
+    _, _, predict = make_step_fns(net, 1e-3)
+    pred = predict_all(predict, jax.tree_util.tree_map(jnp.asarray, variables),
+                       _device_data(data, kind, net.use_roi), batch)
+    return dict(regression_metrics(pred, getattr(data, TARGETS[kind]), mean_target),
+                kind=kind, split=split, weights=str(weights))
+
+
+__all__ = ["TrainConfig", "fit", "train_from_dir", "heldout_metrics", "regression_metrics", "spearman",
            "rankdata", "predict_all"]

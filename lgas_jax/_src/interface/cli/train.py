@@ -37,6 +37,9 @@ def add_train_args(p) -> None:
     p.add_argument("--init", default=None, metavar="WEIGHTS",
                    help="fine-tune: start from these weights (a checkpoint, a run folder, or "
                         "'shipped' for lgas_jax/weights/) instead of a random net")
+    p.add_argument("--score-only", default=None, metavar="WEIGHTS",
+                   help="train nothing: print these weights' metrics (a checkpoint, a run "
+                        "folder, or 'shipped') on the dataset's held-out test split")
     p.add_argument("--batch", type=int, default=d.batch, help=f"batch size ({d.batch})")
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate ({d.lr:g})")
     p.add_argument("--patience", type=int, default=d.patience,
@@ -87,10 +90,22 @@ def _summary(meta) -> dict:
                                      "test", "data_checksum")}
 
 
+def _score_only(args) -> dict:
+    """--score-only: the weights' held-out test metrics, printed as JSON."""
+    from lgas_jax._src.models.training import heldout_metrics
+
+    m = heldout_metrics(args.data, args.kind, args.score_only, "test", args.batch)
+    print(json.dumps(m, indent=1))
+    return m
+
+
 def run(args) -> int:
     """``lgas train``: the validated arguments -> a trained run folder."""
     from lgas_jax._src.models.training import train_from_dir
 
+    if args.score_only:
+        _score_only(args)
+        return 0
     devices = options.check_devices(args)
     try:
         cfg, overrides = config_from_args(args)
@@ -133,6 +148,8 @@ def main(argv=None, prog: str = "train/train_scorenet.py") -> dict:
             raise ValueError(f"--batch {args.batch} must be a multiple of --devices {mesh.size}")
     except ValueError as e:
         build_parser(prog).error(str(e))
+    if args.score_only:
+        return _score_only(args)
     meta = train_from_dir(args.data, args.out, args.kind, cfg, net_overrides=overrides,
                           extra_meta={"command": shlex.join(["python", prog] + argv)},
                           resume=not args.no_resume, progress=not args.no_progress, mesh=mesh,

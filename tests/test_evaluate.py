@@ -131,6 +131,40 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
                                                   if e["method"] == "Random"]
 
 
+def test_robot_time_in_worker_processes_as_in_this_process(result, nets):
+    # planned motions (RRT-Connect, seeded per motion) give the same robot time in a spawned
+    # worker as here, and the rows keep their order
+    runs = [evaluate(jax.random.PRNGKey(11), 2, ["Random"], cfg=CFG, nets=nets, batch_size=2,
+                     progress=False, robot_workers=w) for w in (0, 1)]  # the fixture's program
+    timed = ("planning_s", "total_s")
+    strip = lambda e: {k: v for k, v in e.items() if k not in timed}  # noqa: E731
+    assert [strip(e) for e in runs[1].episodes] == [strip(e) for e in runs[0].episodes]
+    assert [e["scene"] for e in runs[1].episodes] == [0, 1]
+    assert all(e["robot_s"] > 0 for e in runs[1].episodes)
+    assert [r.settings["robot_workers"] for r in runs] == [0, 1]
+    with pytest.raises(ValueError, match="robot-time workers"):
+        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, robot_workers=-1,
+                 progress=False)
+
+
+def test_robot_time_workers_start_from_a_script_without_a_main_guard(tmp_path):
+    # spawned workers must not run the caller's script again (it would spawn workers itself)
+    import subprocess
+    import sys
+
+    script = tmp_path / "no_guard.py"
+    script.write_text("import os\n"
+                      "from lgas_jax._src.evaluation.robot_pool import RobotTimePool\n"
+                      "with RobotTimePool(workers=1) as pool:\n"
+                      "    child = pool._pool.apply(os.getpid)\n"
+                      "print('child', child != os.getpid(), os.environ.get('JAX_PLATFORMS'))\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120, env={k: v for k, v in os.environ.items()
+                                           if k != "JAX_PLATFORMS"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines() == ["child True None"]
+
+
 @pytest.mark.slow  # a second compile of the episode program
 def test_xla_options_compile_their_own_program(result, nets):
     # an option that does not apply on this backend (GPU autotuning) gives the same episodes;

@@ -15,6 +15,7 @@ what they did, up to the limits); ``episodes.csv`` has every episode.
 
 from __future__ import annotations
 
+import collections
 import json
 import time
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import report
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.result import result_from_record
+from lgas_jax._src.evaluation.robot_pool import RobotTimePool
 from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_options,
                                            compiled_episode, episode_args, ground_prompt,
@@ -198,18 +200,39 @@ def _abstract_inputs(k_scene, scene_cfg, n: int, grid):
             jax.ShapeDtypeStruct((n, *grid.shape), jnp.bool_))
 
 
-def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, robot,
-                bar, mesh=None, options=None, done=None, record=None):
-    """Every episode of ``method`` as rows; chunks in ``done`` ({start: rows}, from the
-    journal) are not run again, each newly run chunk goes to ``record(start, rows)``."""
-    n, out, compile_s = len(tasks), [], 0.0
+class _Pending:
+    """Chunks of episodes whose robot time is being planned (``RobotTimePool``), in the
+    order they ran: a chunk's rows are made, journaled and counted once all of its episodes
+    are timed, and always in that order."""
+
+    def __init__(self):
+        self._chunks = collections.deque()
+
+    def add(self, handles, finish) -> None:
+        """handles: the chunk's ``RobotTimePool.submit`` results; finish(breakdowns) makes
+        its rows from their values."""
+        self._chunks.append((handles, finish))
+
+    def flush(self, block: bool) -> None:
+        """Finish the leading chunks that are timed (block: every chunk, waiting for them)."""
+        while self._chunks and (block or all(h.ready() for h in self._chunks[0][0])):
+            handles, finish = self._chunks.popleft()
+            finish([h.get() for h in handles])
+
+
+def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, pool,
+                pending, bar, mesh=None, options=None, done=None, record=None):
+    """Every episode of ``method``: one list of rows per chunk, in order. Chunks in ``done``
+    ({start: rows}, from the journal) are not run again; a newly run chunk's list fills once
+    ``pending`` has its robot time from ``pool``, and then goes to ``record(start, rows)``."""
+    n, chunks, compile_s = len(tasks), [], 0.0
     done = done or {}
     vmapped = _vmapped(step, mesh)
     v0s = None
     for a in range(0, n, step):
         real = min(step, n - a)
         if a in done:
-            out += done[a]
+            chunks.append(done[a])
             continue
         if v0s is None:
             v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
@@ -220,19 +243,26 @@ def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cf
         t0 = time.perf_counter()
         rec = distributed.to_host(jax.block_until_ready(exe(*args)))
         per = (time.perf_counter() - t0) / real
-        for j in range(real):
-            i = a + j
-            one = _take(rec, j) if vmapped else rec
-            t = tasks[i]
-            res = result_from_record(one, v0s[i], method.name, t.prompt, robot,
-                                     scene=_take(scenes, i), planning_seconds=per,
-                                     parse_seconds=t.parse_seconds)
-            out.append(report.episode_row(res, t))
-        if record is not None:
-            record(a, out[-real:])
-        if bar is not None:
-            bar.update(real)
-    return out, compile_s
+        ones = [_take(rec, j) if vmapped else rec for j in range(real)]
+        handles = [pool.submit(_take(scenes, a + j), ones[j], v0s[a + j]) for j in range(real)]
+        rows = []
+        chunks.append(rows)
+
+        def finish(breakdowns, a=a, ones=ones, rows=rows, per=per):
+            for j, (one, rt) in enumerate(zip(ones, breakdowns)):
+                i, t = a + j, tasks[a + j]
+                res = result_from_record(one, v0s[i], method.name, t.prompt,
+                                         scene=_take(scenes, i), robot_breakdown=rt,
+                                         planning_seconds=per, parse_seconds=t.parse_seconds)
+                rows.append(report.episode_row(res, t))
+            if record is not None:
+                record(a, rows)
+            if bar is not None:
+                bar.update(len(rows))
+
+        pending.add(handles, finish)
+        pending.flush(block=False)
+    return chunks, compile_s
 
 
 JOURNAL = "episodes.partial.jsonl"
@@ -279,7 +309,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
              robot: RobotTimeModel = ROBOT, progress: bool = True,
              backend: str = "auto", devices: int | None = None, mesh=None,
              compile_workers: int | None = None, xla_options: dict | None = None,
-             journal=None, log=None) -> EvalResult:
+             robot_workers: int | None = None, journal=None, log=None) -> EvalResult:
     """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
 
     key: PRNG key (same key, same table up to timings); methods: registry names (default all);
@@ -292,6 +322,10 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     (default: one per program up to the CPU count; 1 = one after the other); xla_options:
     XLA compiler options of the episode programs ({name: value} as XLA_FLAGS names them
     without the dashes, e.g. {"xla_gpu_autotune_level": "0"}; an unknown name raises).
+    robot_workers: processes that plan the episodes' arm motions for the robot time
+    (``RobotTimePool``; default one per CPU core, 0 = in this process), beside the next
+    episodes with timing="batched"; with timing="episode" a method's robot time is planned
+    after its episodes, so that no episode shares the CPU with it.
     The table equals the 1-device table with the same batch_size, timings aside.
     journal: a file that every finished chunk of episodes is appended to (fsynced); a rerun
     with the same arguments and journal skips what it holds (told to ``log``, callable(str))
@@ -339,53 +373,62 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                              log or (lambda m: None))
     starts = range(0, n, step)
     left = [m for m in chosen if any((m.name, a) not in done for a in starts)]
-    # The programs need only the inputs' shapes: without a mesh (whose arrays must be placed
-    # first) they compile in threads while the scenes, prompts and ROIs are made below.
-    t_compile = time.perf_counter()
-    wait = None
-    if mesh is None:
-        a_scenes, a_boxes, a_masks = _abstract_inputs(k_scene, scene_cfg, n, cfg.grid)
-        wait = _start_precompile(left, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
-                                 mesh, compile_workers, options=xla_options, progress=progress)
-    t_data = time.perf_counter()
-    scenes = sample_scenes(k_scene, scene_cfg, n)
-    host = _host_device()  # None: the default device
-    with jax.default_device(host):  # per-scene small programs, each a sync on an accelerator
-        tasks = make_tasks(jax.device_put(k_prompt, host), jax.device_put(scenes, host), n,
-                           cfg.grid, backend)
-    boxes = jnp.asarray(np.stack([np.asarray(t.roi.box) for t in tasks]), jnp.float32)
-    masks = jnp.asarray(np.stack([np.asarray(t.roi.mask) for t in tasks]), jnp.bool_)
-    # scenes, prompts and ROIs, weights (lowering the programs excluded)
-    setup_wall = (t_compile - t_start) + (time.perf_counter() - t_data)
-    if wait is None:
-        wait = _start_precompile(left, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
-                                 compile_workers, options=xla_options, progress=progress)
-    compile_s = dict.fromkeys((m.name for m in chosen), 0.0) | wait()
-    t0 = time.perf_counter()
-    compile_wall = t0 - t_compile  # first lowering to last executable, overlapping the setup
-    startup_wall = t0 - t_start
-    episodes, late_compile = [], 0.0
-    bar = None
-    if progress:
-        from lgas_jax._src.runtime.progress import progress_bar
+    # the workers start (their imports) while the programs compile
+    pool = RobotTimePool(robot, robot_workers if left else 0)
+    try:
+        # The programs need only the inputs' shapes: without a mesh (whose arrays must be placed
+        # first) they compile in threads while the scenes, prompts and ROIs are made below.
+        t_compile = time.perf_counter()
+        wait = None
+        if mesh is None:
+            a_scenes, a_boxes, a_masks = _abstract_inputs(k_scene, scene_cfg, n, cfg.grid)
+            wait = _start_precompile(left, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
+                                     mesh, compile_workers, options=xla_options, progress=progress)
+        t_data = time.perf_counter()
+        scenes = sample_scenes(k_scene, scene_cfg, n)
+        host = _host_device()  # None: the default device
+        with jax.default_device(host):  # per-scene small programs, each a sync on an accelerator
+            tasks = make_tasks(jax.device_put(k_prompt, host), jax.device_put(scenes, host), n,
+                               cfg.grid, backend)
+        boxes = jnp.asarray(np.stack([np.asarray(t.roi.box) for t in tasks]), jnp.float32)
+        masks = jnp.asarray(np.stack([np.asarray(t.roi.mask) for t in tasks]), jnp.bool_)
+        # scenes, prompts and ROIs, weights (lowering the programs excluded)
+        setup_wall = (t_compile - t_start) + (time.perf_counter() - t_data)
+        if wait is None:
+            wait = _start_precompile(left, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
+                                     compile_workers, options=xla_options, progress=progress)
+        compile_s = dict.fromkeys((m.name for m in chosen), 0.0) | wait()
+        t0 = time.perf_counter()
+        compile_wall = t0 - t_compile  # first lowering to last executable, overlapping the setup
+        startup_wall = t0 - t_start
+        chunks, late_compile = [], 0.0
+        bar = None
+        if progress:
+            from lgas_jax._src.runtime.progress import progress_bar
 
-        bar = progress_bar(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate",
-                           initial=sum(len(r) for r in done.values()))
-    for m in chosen:
-        if bar is not None:
-            bar.set_postfix(method=m.name)
+            bar = progress_bar(total=len(chosen) * int(n_scenes), unit="episode", desc="evaluate",
+                               initial=sum(len(r) for r in done.values()))
+        pending = _Pending()
+        for m in chosen:
+            if bar is not None:
+                bar.set_postfix(method=m.name)
 
-        def record(a, rows, name=m.name):
-            fileio.append_durable(journal, (json.dumps(
-                {"method": name, "start": a, "rows": rows}) + "\n").encode())
+            def record(a, rows, name=m.name):
+                fileio.append_durable(journal, (json.dumps(
+                    {"method": name, "start": a, "rows": rows}) + "\n").encode())
 
-        rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks, cfg,
-                                 step, robot, bar, mesh, xla_options,
-                                 done={a: r for (k, a), r in done.items() if k == m.name},
-                                 record=record if journal is not None else None)
-        compile_s[m.name] += late  # only a chunk shape the precompile did not see
-        late_compile += late
-        episodes += rows
+            rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks,
+                                     cfg, step, pool, pending, bar, mesh, xla_options,
+                                     done={a: r for (k, a), r in done.items() if k == m.name},
+                                     record=record if journal is not None else None)
+            compile_s[m.name] += late  # only a chunk shape the precompile did not see
+            late_compile += late
+            chunks += rows
+            pending.flush(block=timing == "episode")
+        pending.flush(block=True)
+    finally:
+        pool.close()
+    episodes = [row for rows in chunks for row in rows]
     if bar is not None:
         bar.close()
     episodes_wall = time.perf_counter() - t0
@@ -398,6 +441,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                     setup_wall_seconds=setup_wall, compile_wall_seconds=compile_wall,
                     startup_wall_seconds=startup_wall, episodes_wall_seconds=episodes_wall,
                     late_compile_seconds=late_compile, xla_options=xla_options or {},
+                    robot_workers=pool.workers,
                     resumed_episodes=sum(len(r) for r in done.values()),
                     integrate_kernel=voxels.integrate_kernel())
     rows = [report.summarize(m.name, [e for e in episodes if e["method"] == m.name])

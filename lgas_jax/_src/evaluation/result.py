@@ -135,15 +135,18 @@ class EpisodeResult:
 
 
 def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
-                       robot: RobotTimeModel = ROBOT, *, scene: Scene, **extra) -> EpisodeResult:
+                       robot: RobotTimeModel = ROBOT, *, scene: Scene,
+                       robot_breakdown: dict | None = None, **extra) -> EpisodeResult:
     """EpisodeResult (without images) from ONE scene's record (arrays or NumPy); ``scene``
-    is the episode's scene (its arm motions are planned for the robot time)."""
+    is the episode's scene (its arm motions are planned for the robot time, unless
+    ``robot_breakdown`` gives ``episode_robot_seconds``'s result already)."""
     rec = jax.tree_util.tree_map(np.asarray, rec)
     nv, ns = int(rec.n_views), int(rec.n_steps)
     views = rec.views[:nv]
     step_view, removed = rec.step_view[:ns], rec.step_removed[:ns]
     per_view = [[int(s) for s in removed[(step_view == i) & (removed >= 0)]] for i in range(nv)]
-    rt = episode_robot_seconds(scene, rec, v0, robot)
+    rt = (episode_robot_seconds(scene, rec, v0, robot) if robot_breakdown is None
+          else robot_breakdown)
     return EpisodeResult(
         method=method, prompt=prompt, success=bool(rec.success),
         objects_moved=int(rec.objects_moved),

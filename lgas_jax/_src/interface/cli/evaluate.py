@@ -60,6 +60,9 @@ def add_args(p) -> None:
     p.add_argument("--compile-workers", type=int, default=None,
                    help="threads compiling the methods' programs at the start (default: one "
                         "per program up to the CPU count; 1 = one after the other)")
+    p.add_argument("--robot-workers", type=int, default=None,
+                   help="processes planning the arm motions of the robot time (default: one "
+                        "per CPU core; 0 = in the main process)")
     p.add_argument("--xla-option", action="append", default=[], metavar="NAME=VALUE",
                    help="an XLA compiler option of the episode programs, repeatable (e.g. "
                         "xla_gpu_autotune_level=0: see BENCHMARKS.md)")
@@ -143,6 +146,7 @@ def cmd_evaluate(args, command: str | None = None) -> int:
         allow_untrained=args.allow_untrained, progress=not args.no_progress,
         robot=options.robot_from_args(args),
         devices=args.devices, compile_workers=args.compile_workers,
+        robot_workers=getattr(args, "robot_workers", None),
         xla_options=xla_options_from_args(getattr(args, "xla_option", [])))
     print(report.markdown_table(res))
     st = res.settings
@@ -159,5 +163,7 @@ def run(args) -> int:
     for name in ("n_scenes", "batch_size", "compile_workers"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             raise UsageError(f"lgas evaluate: --{name.replace('_', '-')} must be positive")
+    if args.robot_workers is not None and args.robot_workers < 0:
+        raise UsageError("lgas evaluate: --robot-workers must be 0 or more")
     options.check_devices(args)
     return cmd_evaluate(args, command=shlex.join(["lgas"] + sys.argv[1:]))

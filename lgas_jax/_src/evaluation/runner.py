@@ -23,6 +23,7 @@ from lgas_jax._src.planning.episode import sensing_episode
 from lgas_jax._src.evaluation.result import EpisodeResult, episode_images, result_from_record
 from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.planning.scorers import Scorer
+from lgas_jax._src.runtime import program_cache
 from lgas_jax._src.scene.scene import Scene
 from lgas_jax._src.sensing.views import initial_viewpoint
 
@@ -50,8 +51,9 @@ def _signature(batched, scorer, cfg, args, mesh, options=None):
 
 
 def _lower(batched, scorer, cfg, args, mesh):
-    if mesh is None:
-        return _JITS[batched].lower(*args, scorer=scorer, cfg=cfg)
+    if mesh is None:  # from the disk cache when the persistent compilation cache is on
+        return program_cache.lower(_JITS[batched], args, dict(scorer=scorer, cfg=cfg),
+                                   "batched_episodes" if batched else "sensing_episode")
     from lgas_jax._src.runtime import distributed
 
     return distributed.sharded_vmap(sensing_episode, mesh, EPISODE_AXES, scorer=scorer,

@@ -82,6 +82,9 @@ def _enable_compile_cache() -> None:
     import jax
 
     jax.config.update("jax_compilation_cache_dir", path)
+    # every program, not only those compiling 1 s or longer: a start compiles about a hundred
+    # small ones (view IK, grasps, renders), 10 s on 2 CPU cores
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def main(argv=None) -> int:

@@ -108,8 +108,10 @@ def lower(jitted, args, static: dict, name: str):
 
     abstract = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
     try:
+        import flatbuffers  # noqa: F401  (what jax.export serializes with)
+
         exported = jax.export.export(jax.jit(flat))(*abstract)
-        blob = exported.serialize()  # needs the flatbuffers package
+        blob = exported.serialize()
     except Exception:  # e.g. a custom call without export guarantees: no cache for it
         return jitted.lower(*args, **static)
     try:

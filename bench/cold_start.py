@@ -1,9 +1,10 @@
 """Cold and warm starts of the commands users run most, ``lgas demo`` and ``lgas evaluate``,
 for this checkout and a reference revision (the named reference) in the same run.
 
-Every command runs in a fresh process with its own compile-cache folder (``LGAS_COMPILE_CACHE``):
-"cold" is its first run (the folder empty), "warm" the same command again (the folder filled by
-the cold run). The reference runs from a git worktree of ``--ref`` with the same interpreter and
+Every command runs in a fresh process; each tree has its own compile-cache folder
+(``LGAS_COMPILE_CACHE``), empty at the start: "cold" is a command's first run, "warm" the same
+command again. The evaluation runs after the demo, as for a user who tries the demo first, so
+its cold run finds the demo's programs (ours' episode program among them) in the cache. The reference runs from a git worktree of ``--ref`` with the same interpreter and
 packages. Recorded per command: wall seconds (median over ``--repeats`` of the warm runs; the
 cold run is one), and for the evaluation the phases from its run.json (startup, compile,
 episodes), the compile seconds of every program, the number of distinct programs, and whether

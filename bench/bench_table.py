@@ -220,6 +220,23 @@ def _rows_scale(d):
                            "compile_plus_first_step_s"), unit=rate.split("_")[0] + "/s")
 
 
+def _rows_cold_start(d):
+    ref, ours = d.get("reference", {}), d.get("ours", {})
+    if "demo" in ours:
+        for phase in ("cold", "warm"):
+            a, b = _g(ref, "demo", f"{phase}_s"), _g(ours, "demo", f"{phase}_s")
+            yield _row(f"lgas demo, {phase}", b, a, a / b if a and b else None, unit="s",
+                       ref_name=f"{d.get('ref', '')[:7]}")
+    if "evaluate" in ours:
+        for phase in ("cold", "warm"):
+            a, b = (_g(x, "evaluate", phase, "wall_s") for x in (ref, ours))
+            same = _g(ours, "evaluate", phase, "episodes_equal_reference")
+            yield _row(f"lgas evaluate {d.get('n_scenes')} scenes x {d.get('methods')}, {phase}"
+                       f" (episodes equal: {same})", b, a, a / b if a and b else None,
+                       first=_g(ours, "evaluate", phase, "compile_wall_s"), unit="s",
+                       ref_name=f"{d.get('ref', '')[:7]}")
+
+
 def _rows_generic(d, prefix=""):
     """Any other JSON (plan.py, new scripts): every '*_per_s' and 'median_s' number in it."""
     if isinstance(d, dict):
@@ -237,7 +254,8 @@ def _rows_generic(d, prefix=""):
 _SUMMARIZERS = {"render": _rows_render, "observe": _rows_observe,
                 "integrate_forms": _rows_integrate_forms, "generate": _rows_generate,
                 "train": _rows_train, "gmm": _rows_gmm, "blocking": _rows_blocking,
-                "parse": _rows_parse, "plan": _rows_plan, "scale": _rows_scale}
+                "parse": _rows_parse, "plan": _rows_plan, "scale": _rows_scale,
+                "cold_start": _rows_cold_start}
 
 
 def _device(d) -> str:

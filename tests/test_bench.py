@@ -33,6 +33,8 @@ def test_bench_table_of_committed_results(capsys):
     # the layout study's forms, each checked label for label against the shipped one
     assert "| integrate_forms_cpu | integrate 8 scenes, x_fastest form" in text
     assert "LABELS DIFFER" not in text
+    # whole commands against the reference revision, with the episodes compared
+    assert "| cold_start_cpu | lgas demo, warm" in text and "(episodes equal: True)" in text
 
 
 def test_bench_speedup_plot(tmp_path, capsys):

@@ -323,9 +323,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     XLA compiler options of the episode programs ({name: value} as XLA_FLAGS names them
     without the dashes, e.g. {"xla_gpu_autotune_level": "0"}; an unknown name raises).
     robot_workers: processes that plan the episodes' arm motions for the robot time
-    (``RobotTimePool``; default one per CPU core, 0 = in this process), beside the next
-    episodes with timing="batched"; with timing="episode" a method's robot time is planned
-    after its episodes, so that no episode shares the CPU with it.
+    (``RobotTimePool``; default one per CPU core), beside the next episodes: on a machine with
+    few cores the planning seconds then include sharing them (0 = in this process, after each
+    chunk, as a quiet latency measurement needs).
     The table equals the 1-device table with the same batch_size, timings aside.
     journal: a file that every finished chunk of episodes is appended to (fsynced); a rerun
     with the same arguments and journal skips what it holds (told to ``log``, callable(str))
@@ -424,7 +424,6 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
             compile_s[m.name] += late  # only a chunk shape the precompile did not see
             late_compile += late
             chunks += rows
-            pending.flush(block=timing == "episode")
         pending.flush(block=True)
     finally:
         pool.close()

@@ -61,8 +61,9 @@ def add_args(p) -> None:
                    help="threads compiling the methods' programs at the start (default: one "
                         "per program up to the CPU count; 1 = one after the other)")
     p.add_argument("--robot-workers", type=int, default=None,
-                   help="processes planning the arm motions of the robot time (default: one "
-                        "per CPU core; 0 = in the main process)")
+                   help="processes planning the arm motions of the robot time beside the "
+                        "episodes (default: one per CPU core; 0 = in the main process, for "
+                        "planning seconds measured on otherwise idle cores)")
     p.add_argument("--xla-option", action="append", default=[], metavar="NAME=VALUE",
                    help="an XLA compiler option of the episode programs, repeatable (e.g. "
                         "xla_gpu_autotune_level=0: see BENCHMARKS.md)")

@@ -6,6 +6,8 @@
 # A dry run on a CPU:   SAMPLES=200 SHARD=20 EPOCHS=1 BATCH_SCENES=2 bash train/gpu_run.sh
 # Within one device call: GEN_TIMEOUT=240 bounds generation (the whole shards written are the
 # dataset); TRAIN_ARGS='--init shipped' fine-tunes the shipped nets instead of training anew.
+# $OUT ends with the weights (KIND_best.msgpack) and meta.tgz (logs, manifest, metadata:
+# `tar xzf meta.tgz` before train/model_card.py reads the folder).
 set -uo pipefail
 OUT=${OUT:-out/gpu_run}
 SAMPLES=${SAMPLES:-10000}
@@ -66,3 +68,9 @@ for kind in $KINDS; do
   [ -n "$last" ] && cp "$last" "$OUT/${kind}_history.json"
 done
 tail -n 60 "$LOG"
+# A device call returns a limited number of files: every file but the weights goes into one
+# archive (PACK=0 keeps them apart).
+if [ "${PACK:-1}" != 0 ]; then
+  ( cd "$OUT" && small=$(ls | grep -v -e '_best\.msgpack$' -e '^meta\.tgz$') \
+    && [ -n "$small" ] && tar czf meta.tgz --remove-files $small )
+fi

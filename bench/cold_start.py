@@ -4,18 +4,18 @@ for this checkout and a reference revision (the named reference) in the same run
 Every command runs in a fresh process; each tree has its own compile-cache folder
 (``LGAS_COMPILE_CACHE``), empty at the start: "cold" is a command's first run, "warm" the same
 command again. The evaluation runs after the demo, as for a user who tries the demo first, so
-its cold run finds the demo's programs (ours' episode program among them) in the cache. The reference runs from a git worktree of ``--ref`` with the same interpreter and
-packages. Recorded per command: wall seconds (median over ``--repeats`` of the warm runs; the
-cold run is one), and for the evaluation the phases from its run.json (startup, compile,
-episodes), the compile seconds of every program, the number of distinct programs, and whether
-every non-time column of episodes.csv equals the reference's.
+its cold run finds the demo's programs (ours' episode program among them) in the cache. The
+reference runs from a git worktree of ``--ref`` with the same interpreter and packages.
+Recorded per command: wall seconds (median over ``--repeats`` of the warm runs; the cold run is
+one), and for the evaluation the phases from its run.json (startup, compile, episodes), the
+compile seconds of every program, the number of distinct programs, and how many episodes
+differ from the reference's in a column that is not a wall time (``compare_episodes.py``).
 Run: python bench/cold_start.py --ref REV [--n-scenes 4] [--methods all] [--what demo,evaluate]
      [--evaluate-args '--preset smoke'] [--demo-args '--robot-time straight'] [--repeats 3]
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import shlex
@@ -28,16 +28,9 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import parser, write  # noqa: E402
+from compare_episodes import compare  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-TIME_COLUMNS = {"planning_s", "robot_s", "total_s"}  # and every robot_*_s part
-
-
-def _non_time(path):
-    with open(path) as f:
-        return [{k: v for k, v in row.items()
-                 if k not in TIME_COLUMNS and not (k.startswith("robot_") and k.endswith("_s"))}
-                for row in csv.DictReader(f)]
 
 
 def _run(tree, argv, cache, log):
@@ -120,8 +113,10 @@ def main():
     if "evaluate" in what:
         for phase in ("cold", "warm"):
             a, b = (result[k]["evaluate"][phase].pop("episodes_csv") for k in ("reference", "ours"))
-            result["ours"]["evaluate"][phase]["episodes_equal_reference"] = (
-                _non_time(a) == _non_time(b))
+            same = compare(a, b)
+            result["ours"]["evaluate"][phase].update(
+                episodes_differing=same["differing_episodes"],
+                episodes_equal_reference=same["differing_episodes"] == 0)
     write(args.out, dict(benchmark="cold_start", ref=ref, head=head, head_dirty=dirty,
                          n_scenes=args.n_scenes, methods=args.methods, timing=args.timing,
                          demo_args=args.demo_args, evaluate_args=args.evaluate_args,

@@ -244,16 +244,18 @@ def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cf
         rec = distributed.to_host(jax.block_until_ready(exe(*args)))
         per = (time.perf_counter() - t0) / real
         ones = [_take(rec, j) if vmapped else rec for j in range(real)]
-        handles = [pool.submit(_take(scenes, a + j), ones[j], v0s[a + j]) for j in range(real)]
+        picked = [_take(scenes, a + j) for j in range(real)]
+        handles = [pool.submit(sc, one, v0s[a + j])
+                   for j, (sc, one) in enumerate(zip(picked, ones))]
         rows = []
         chunks.append(rows)
 
-        def finish(breakdowns, a=a, ones=ones, rows=rows, per=per):
-            for j, (one, rt) in enumerate(zip(ones, breakdowns)):
+        def finish(breakdowns, a=a, ones=ones, picked=picked, rows=rows, per=per):
+            for j, (one, sc, rt) in enumerate(zip(ones, picked, breakdowns)):
                 i, t = a + j, tasks[a + j]
-                res = result_from_record(one, v0s[i], method.name, t.prompt,
-                                         scene=_take(scenes, i), robot_breakdown=rt,
-                                         planning_seconds=per, parse_seconds=t.parse_seconds)
+                res = result_from_record(one, v0s[i], method.name, t.prompt, scene=sc,
+                                         robot_breakdown=rt, planning_seconds=per,
+                                         parse_seconds=t.parse_seconds)
                 rows.append(report.episode_row(res, t))
             if record is not None:
                 record(a, rows)

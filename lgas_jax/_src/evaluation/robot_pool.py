@@ -26,7 +26,7 @@ import jax
 import numpy as np
 
 from lgas_jax._src.evaluation.robot_time import (ROBOT, RobotTimeModel, episode_motions,
-                                                 robot_seconds)
+                                                 episode_robot_seconds, robot_seconds)
 
 
 def default_workers(model: RobotTimeModel = ROBOT) -> int:
@@ -90,11 +90,10 @@ class RobotTimePool:
 
     def submit(self, scene, rec, v0):
         """Time ONE scene's episode record (NumPy or arrays; ``v0`` its overview (6,))."""
-        rec = jax.tree_util.tree_map(np.asarray, rec)
-        q_v0, q_views, phases = episode_motions(scene, rec, v0)
         if self._pool is None:
-            return _Done(robot_seconds(scene, q_v0, q_views, phases, self.model))
-        scene = jax.tree_util.tree_map(np.asarray, scene)
+            return _Done(episode_robot_seconds(scene, rec, v0, self.model))
+        q_v0, q_views, phases = episode_motions(scene, rec, v0)  # JAX here, NumPy out
+        scene = jax.tree_util.tree_map(np.asarray, scene)  # pickled to the worker
         return self._pool.apply_async(robot_seconds, (scene, q_v0, q_views, phases, self.model))
 
     def close(self) -> None:

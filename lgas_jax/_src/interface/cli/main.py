@@ -11,8 +11,8 @@ compile, so a mistake costs seconds, not a minute.
 Compiled programs are kept in JAX's persistent compilation cache, and the episode programs'
 lowered StableHLO beside them (``runtime.program_cache``), so the second run of a command
 loads what the first traced and compiled (the full evaluation's five episode programs take
-about 3.5 min to compile on 2 CPU cores): ``LGAS_COMPILE_CACHE`` names the folder (default ``$XDG_CACHE_HOME/lgas_jax/xla``,
-i.e. ``~/.cache/lgas_jax/xla``), ``LGAS_COMPILE_CACHE=off`` turns it off, and a
+about 3.5 min to compile on 2 CPU cores): ``LGAS_COMPILE_CACHE`` names the folder (default
+``$XDG_CACHE_HOME/lgas_jax/xla``, i.e. ``~/.cache/lgas_jax/xla``), ``LGAS_COMPILE_CACHE=off`` turns it off, and a
 ``JAX_COMPILATION_CACHE_DIR`` that is already set wins.
 """
 

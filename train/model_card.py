@@ -47,6 +47,17 @@ def _data_section(run_dir: str, meta: dict) -> tuple[str, dict]:
 {float(gen.group(1)) if gen else float('nan'):.1f} s for all of it, compile and shard writing included. Log: `{run_dir}/`.""", c
 
 
+def _test_data(meta: dict) -> str:
+    """Where the test metrics come from when not from the training dataset's test split."""
+    lines = []
+    for k in FILES:
+        t = meta[k].get("test_data")
+        if t:
+            lines.append(f"{FILES[k][1]}'s test metrics are on the {t['split']} split of "
+                         f"`{t['command']}` (data checksum `{t['data_checksum']}`): {t['why']}.")
+    return "\n".join(lines)
+
+
 def main(runs: dict, note: str = "") -> str:
     meta = {k: json.load(open(os.path.join(WEIGHTS, FILES[k][0]))) for k in FILES}
     sections = {k: _data_section(runs[k], meta[k]) for k in FILES}
@@ -85,7 +96,8 @@ MSE, keyed shuffling, validation every epoch, best-validation checkpoint, early 
 {_row(FILES['roi'][1], meta['roi'], FILES['roi'][2])}
 {_row(FILES['scene'][1], meta['scene'], FILES['scene'][2])}
 
-Targets of the issue: ROI-ScoreNet RMSE <= 5 points and Spearman >= 0.85; ScoreNet <= 5 points.
+{_test_data(meta)}
+Targets: ROI-ScoreNet test RMSE <= 4.5 coverage points and Spearman >= 0.95 on the arm's task.
 {note}
 
 Architecture: 3 x (Conv3d k4 -> ReLU -> BatchNorm -> MaxPool 2) with 16/32/64 channels, a 1x1x1

@@ -1,5 +1,6 @@
 """The shipped weights on fresh held-out scenes generated here (never seen in training)."""
-# 60 fresh samples: the shipped nets measure 4.79 (roi) and 3.07 (scene) RMSE points here on CPU;
+# 60 fresh samples (6 scenes): the shipped nets measure 5.60 (roi) and 2.36 (scene) RMSE points here
+# on CPU (on 400 held-out samples of 40 scenes: 4.38 and 3.19, lgas_jax/weights/MODEL_CARD.md);
 # the bounds leave room for the sampling noise of 60 samples.
 
 import jax

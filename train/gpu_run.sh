@@ -6,8 +6,9 @@
 # A dry run on a CPU:   SAMPLES=200 SHARD=20 EPOCHS=1 BATCH_SCENES=2 bash train/gpu_run.sh
 # Within one device call: GEN_TIMEOUT=240 bounds generation (the whole shards written are the
 # dataset); TRAIN_ARGS='--init shipped' fine-tunes the shipped nets instead of training anew.
-# $OUT ends with the weights (KIND_best.msgpack) and meta.tgz (logs, manifest, metadata:
-# `tar xzf meta.tgz` before train/model_card.py reads the folder).
+# $OUT ends with the weights (KIND_best.msgpack) and meta.tgz (logs, manifest, metadata, and
+# KIND_test.json: the test metrics of a run TRAIN_TIMEOUT stopped; `tar xzf meta.tgz` before
+# train/model_card.py reads the folder).
 set -uo pipefail
 OUT=${OUT:-out/gpu_run}
 SAMPLES=${SAMPLES:-10000}
@@ -22,6 +23,7 @@ KINDS=${KINDS-roi scene}  # KINDS="" generates only
 TRAIN_ARGS=${TRAIN_ARGS:-}
 GENERATE=${GENERATE:-1}  # 0: train on the dataset already in $DATA
 GEN_TIMEOUT=${GEN_TIMEOUT:-0}  # >0: stop generating after this many seconds, keep whole shards
+SCORE_TIMEOUT=${SCORE_TIMEOUT:-150}  # scoring the test split of a run TRAIN_TIMEOUT stopped
 mkdir -p "$OUT" "$RUNS"
 LOG="$OUT/run.log"
 export PYTHONUNBUFFERED=1
@@ -67,6 +69,15 @@ for kind in $KINDS; do
   last=$(ls "$RUNS/$kind"/epoch_*.json 2>/dev/null | tail -n 1)
   [ -n "$last" ] && cp "$last" "$OUT/${kind}_history.json"
 done
+# a run stopped by TRAIN_TIMEOUT never scored its test split: score the best checkpoint now
+for kind in $KINDS; do
+  if [ -f "$RUNS/$kind/best.json" ] && ! grep -q '"test"' "$RUNS/$kind/best.json"; then
+    timeout "$SCORE_TIMEOUT" python -m lgas_jax._src.interface.cli.main train --data "$DATA" \
+      --kind "$kind" --score-only "$RUNS/$kind" --batch 256 > "$OUT/${kind}_test.json" \
+      2>>"$LOG" || echo "scoring $kind: exit $?" >> "$LOG" &
+  fi
+done
+wait
 tail -n 60 "$LOG"
 # A device call returns a limited number of files: every file but the weights goes into one
 # archive (PACK=0 keeps them apart).

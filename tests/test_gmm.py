@@ -235,3 +235,48 @@ def test_em_refit_matches_sklearn_one_step():
     np.testing.assert_array_equal(m3[0], far[0])
     np.testing.assert_array_equal(s3[0], f32(sig)[0])
     assert float(w3[0]) == 0.0 and np.all(np.isfinite(m3)) and np.all(np.isfinite(s3))
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY))
+def test_score_and_feasible_traced_once(name):
+    """The uniform stage runs in the rounds' loop: one copy of each function in the program."""
+    traced = {"score": 0, "feasible": 0}
+
+    def score(x):
+        traced["score"] += 1
+        return bowl(x)
+
+    def feasible(x):
+        traced["feasible"] += 1
+        return x[:, 0] < 0.7
+
+    REGISTRY[name](jax.random.key(2), score, LO, HI, SMALL, feasible)
+    assert traced == {"score": 1, "feasible": 1}
+
+
+CHUNKED = MPCConfig(num_uniform=130, num_components=4, iterations=2, num_samples=50,
+                    num_elites=20)  # the uniform stage in 3 chunks, the last one padded
+
+
+@pytest.mark.parametrize("fn", ["ties", "nan", "bowl"])
+def test_chunked_uniform_stage_ranks_like_init(fn):
+    """Elites and centroids from the chunks equal ranking all S samples at once (``init``),
+    ties and non-finite scores included; the rounds after equal the ask / tell loop."""
+    score = {"ties": lambda x: jnp.round(x[:, 0] * 3),
+             "nan": lambda x: jnp.where(x[:, 1] > 0.6, jnp.nan, bowl(x)), "bowl": bowl}[fn]
+    feasible = lambda x: x[:, 2] < 0.8  # noqa: E731
+    key = jax.random.key(6)
+    for cfg in (CHUNKED.replace(iterations=0), CHUNKED):
+        keys = jax.random.split(key, cfg.iterations + 1)
+        st = gmm.init(keys[0], score, LO, HI, cfg, feasible)
+        if cfg.iterations == 0:
+            _, elites, scores = gmm_mpc(key, score, LO, HI, cfg, feasible)
+            np.testing.assert_array_equal(elites, st.elite_x)
+            # the scores may differ in the last bit: bowl's sum is vectorised by batch shape
+            np.testing.assert_allclose(scores, gmm.result(st)[2], rtol=1e-6)
+            continue
+        for k in keys[1:]:
+            x = ASK(k, st)
+            st = TELL(st, x, score(x), feasible(x))
+        for u, v in zip(gmm.result(st), gmm_mpc(key, score, LO, HI, cfg, feasible)):
+            np.testing.assert_allclose(u, v, rtol=1e-6, atol=1e-7)

@@ -21,6 +21,11 @@ Choices the paper leaves open (documented here once):
   feasible was found"; ``best`` is then the infeasible sample with the highest finite score.
   The Fit uses only valid elites when there is at least one, else all K (to keep moving).
 * Samples are clipped to the box.
+* The S uniform samples are scored in chunks of B inside the same loop as the M rounds, so
+  ``score_fn`` and ``feasible_fn`` are traced once and the compiled program holds one copy of
+  each (for the planner, the arm's IK and the nets' head are most of its compile time). The
+  ranking is stable and each merge puts the archive first, so the elites and centroids are
+  those of ranking all S at once, as ``init`` does.
 
 Shapes: D search dimensions, N components, K elites, B samples per iteration, S uniform samples.
 """
@@ -117,10 +122,11 @@ def _sanitize(scores, feasible):
 
 def _rank(raw, ok):
     """Indices (B,) that order samples best first: valid before invalid, then by raw score desc,
-    ties by position (stable sort, so the same inputs give the same order)."""
+    ties by position (stable sort, so the same inputs give the same order). A raw NaN marks an
+    empty archive slot (``_sanitize`` never lets one through): it ranks after every sample."""
     idx = jnp.arange(raw.shape[0], dtype=jnp.int32)
-    _, _, order = jax.lax.sort((jnp.where(ok, 0, 1).astype(jnp.int32), -raw, idx),
-                               num_keys=2, is_stable=True)
+    group = jnp.where(ok, 0, jnp.where(jnp.isnan(raw), 2, 1)).astype(jnp.int32)
+    _, _, order = jax.lax.sort((group, -raw, idx), num_keys=2, is_stable=True)
     return order
 
 
@@ -140,6 +146,15 @@ def uniform_samples(key, lower, upper, n: int):
     """(n, D) samples uniform in the box (Alg. 1 line 2)."""
     u = jax.random.uniform(key, (n, lower.shape[0]), jnp.float32)
     return lower + u * (upper - lower)
+
+
+def uniform_chunks(key, lower, upper, n: int, b: int):
+    """The n samples of ``uniform_samples`` in ceil(n / b) chunks of b, the last one padded:
+    -> (x (C, b, D), real (C, b) bool, False on the padding)."""
+    c = -(-n // b)
+    x = uniform_samples(key, lower, upper, n)
+    x = jnp.concatenate([x, jnp.broadcast_to(lower, (c * b - n, lower.shape[0]))])
+    return x.reshape(c, b, -1), (jnp.arange(c * b) < n).reshape(c, b)
 
 
 def em_refit(x, w, means, sigmas, weights, floor):
@@ -256,34 +271,74 @@ def result(state: GMMState):
 # ----------------------------------------------------------------------------- optimizers
 
 
+def _empty_state(lower, upper, cfg: MPCConfig) -> GMMState:
+    """A state with an empty elite archive (raw NaN: ranks after any sample, see ``_rank``)
+    and the mixture of ``_centroids`` still to fit."""
+    n, k, d = cfg.num_components, cfg.num_elites, lower.shape[0]
+    return GMMState(lower=lower, upper=upper, means=jnp.zeros((n, d), jnp.float32),
+                    sigmas=jnp.zeros((n, d), jnp.float32), weights=jnp.zeros((n,), jnp.float32),
+                    elite_x=jnp.zeros((k, d), jnp.float32),
+                    elite_raw=jnp.full((k,), jnp.nan, jnp.float32),
+                    elite_ok=jnp.zeros((k,), bool), cfg=cfg)
+
+
+def _centroids(state: GMMState) -> GMMState:
+    """Alg. 1 lines 4-5 once the uniform samples are in the archive: its N best become the
+    centroids (the archive keeps the K best, K >= N, in the order ``init`` ranks them), sigma_0
+    each, weights 1/N."""
+    cfg = state.cfg
+    n = cfg.num_components
+    sigma0 = cfg.init_sigma * (state.upper - state.lower) + 1e-6
+    return state.replace(means=state.elite_x[:n],
+                         sigmas=jnp.broadcast_to(sigma0, state.sigmas.shape),
+                         weights=jnp.full((n,), 1.0 / n, jnp.float32))
+
+
+def _one_site_search(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn, refine: bool):
+    """Alg. 1 (refine) or uniform random search in ONE lax.scan, so that score_fn and
+    feasible_fn appear once in the compiled program (their compile time counts once): the S
+    uniform samples go through the loop in chunks of B (``uniform_chunks``) into the elite
+    archive, then M rounds of ask / score / tell (random search: B more uniform samples).
+    The ranking is stable and the archive comes first in every merge, so the elites, and the
+    centroids taken from them, are those of ranking all S at once (``init``)."""
+    keys = jax.random.split(key, cfg.iterations + 1)
+    x0, real = uniform_chunks(keys[0], lower, upper, cfg.num_uniform, cfg.num_samples)
+    c = x0.shape[0]
+
+    def body(state, i):
+        k = keys[jnp.minimum(jnp.maximum(i - c, 0) + 1, cfg.iterations)]  # round i - c's key
+        chunk = jnp.minimum(i, c - 1)
+        uniform = i < c
+        counted = real[chunk] | ~uniform  # False on the uniform stage's padding
+        if refine:  # the first round: the uniform stage is over, fit the centroids
+            state = jax.tree_util.tree_map(lambda a, b: jnp.where(i == c, a, b),
+                                           _centroids(state), state)
+            drawn = ask(k, state)
+        else:
+            drawn = uniform_samples(k, state.lower, state.upper, cfg.num_samples)
+        x = jnp.where(uniform, x0[chunk], drawn)
+        raw, ok = _sanitize(*_score(score_fn, feasible_fn, x))
+        raw, ok = jnp.where(counted, raw, -jnp.inf), ok & counted
+        merged = _merge_elites(state, x, raw, ok)
+        if not refine:
+            return merged, None
+        told = tell(state, x, raw, ok)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(uniform, a, b), merged, told), None
+
+    state, _ = jax.lax.scan(body, _empty_state(lower, upper, cfg), jnp.arange(c + cfg.iterations))
+    return result(state)
+
+
 @functools.partial(jax.jit, static_argnames=("score_fn", "cfg", "feasible_fn"))
 def _mixture_search(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None):
-    """Alg. 1 end to end in one jit: init, then M rounds of ask / score / tell (lax.scan)."""
-    keys = jax.random.split(key, cfg.iterations + 1)
-    state = init(keys[0], score_fn, lower, upper, cfg, feasible_fn)
-
-    def body(state, k):
-        x = ask(k, state)
-        s, f = _score(score_fn, feasible_fn, x)
-        return tell(state, x, s, f), None
-
-    state, _ = jax.lax.scan(body, state, keys[1:])
-    return result(state)
+    """Alg. 1 end to end in one jit: init, then M rounds of ask / score / tell."""
+    return _one_site_search(key, score_fn, lower, upper, cfg, feasible_fn, refine=True)
 
 
 @functools.partial(jax.jit, static_argnames=("score_fn", "cfg", "feasible_fn"))
 def _random_search(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None):
     """Uniform random search with the same budget and batch shapes as Alg. 1 (S + M * B)."""
-    keys = jax.random.split(key, cfg.iterations + 1)
-    state = init(keys[0], score_fn, lower, upper, cfg.replace(num_components=1), feasible_fn)
-
-    def body(state, k):
-        x = uniform_samples(k, state.lower, state.upper, cfg.num_samples)
-        raw, ok = _sanitize(*_score(score_fn, feasible_fn, x))
-        return _merge_elites(state, x, raw, ok), None
-
-    state, _ = jax.lax.scan(body, state, keys[1:])
-    return result(state)
+    return _one_site_search(key, score_fn, lower, upper, cfg, feasible_fn, refine=False)
 
 
 def _validate(key, score_fn, lower, upper, cfg, feasible_fn):
@@ -315,7 +370,8 @@ def _validate(key, score_fn, lower, upper, cfg, feasible_fn):
 def gmm_mpc(key, score_fn, lower, upper, cfg: MPCConfig | None = None, feasible_fn=None):
     """GMM-MPC (paper Alg. 1): maximise ``score_fn`` over the box ``[lower, upper]``.
 
-    key: PRNG key; score_fn: (B, D) -> (B,) (called with B = S once, then B = num_samples);
+    key: PRNG key; score_fn: (B, D) -> (B,), called on B = num_samples samples at a time (the
+    S uniform ones in chunks of B, the last chunk padded; see the module doc);
     lower, upper: (D,) box (a dimension with lower == upper is held fixed);
     feasible_fn: optional (B, D) -> (B,) bool, infeasible samples never win.
     Returns best (D,), elites (K, D) best first, scores (K,); ``scores[0] == -inf`` flags that

@@ -12,6 +12,7 @@ compile seconds of every program, the number of distinct programs, and how many 
 differ from the reference's in a column that is not a wall time (``compare_episodes.py``).
 Run: python bench/cold_start.py --ref REV [--n-scenes 4] [--methods all] [--what demo,evaluate]
      [--evaluate-args '--preset smoke'] [--demo-args '--robot-time straight'] [--repeats 3]
+     [--ref-tree DIR]  (a host without git: the reference extracted there beforehand)
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _run(tree, argv, cache, log):
     """Wall seconds of ``python -m lgas_jax... argv`` run from ``tree`` (its lgas_jax first on
     the path) with the compile cache in ``cache``."""
-    env = dict(os.environ, LGAS_COMPILE_CACHE=cache, PYTHONPATH=tree, PYTHONUNBUFFERED="1")
+    path = os.pathsep.join(p for p in (tree, os.environ.get("PYTHONPATH")) if p)
+    env = dict(os.environ, LGAS_COMPILE_CACHE=cache, PYTHONPATH=path, PYTHONUNBUFFERED="1")
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     t = time.perf_counter()
     with open(log, "a") as f:
@@ -79,10 +81,23 @@ def _measure(tree, name, what, args, work):
     return out
 
 
+def _git_state(rev):
+    """(the reference's commit, HEAD's commit, whether tracked files changed since HEAD)."""
+    def git(*a):
+        return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    return (git("rev-parse", rev), git("rev-parse", "HEAD"),
+            bool(git("status", "--porcelain", "--untracked-files=no")))
+
+
 def main():
     p = parser("cold_start")
     p.set_defaults(repeats=1)
     p.add_argument("--ref", required=True, help="git revision of the reference (e.g. HEAD~3)")
+    p.add_argument("--ref-tree", default=None, help="the reference's source tree, already "
+                   "extracted (`git archive REV | tar -x -C DIR`), for a host without git; "
+                   "--ref then only names it")
     p.add_argument("--what", default="demo,evaluate", help="demo, evaluate or both")
     p.add_argument("--n-scenes", type=int, default=4, help="scenes of the evaluation")
     p.add_argument("--methods", default="all", help="the evaluation's --methods")
@@ -93,23 +108,22 @@ def main():
     p.add_argument("--keep", default=None, help="keep the outputs in this folder")
     args = p.parse_args()
     what = set(args.what.split(","))
-    ref = subprocess.run(["git", "rev-parse", args.ref], cwd=ROOT, capture_output=True,
-                         text=True, check=True).stdout.strip()
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                          text=True, check=True).stdout.strip()
-    dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                                cwd=ROOT, capture_output=True, text=True).stdout.strip())
     work = args.keep or tempfile.mkdtemp(prefix="lgas_cold_")
-    ref_tree = os.path.join(work, "ref_tree")
-    if not os.path.isdir(ref_tree):
-        subprocess.run(["git", "worktree", "add", "--detach", ref_tree, ref], cwd=ROOT,
-                       check=True, capture_output=True)
+    if args.ref_tree:  # no git here: the trees are named, not checked
+        ref, head, dirty, ref_tree = args.ref, None, None, os.path.abspath(args.ref_tree)
+    else:
+        ref, head, dirty = _git_state(args.ref)
+        ref_tree = os.path.join(work, "ref_tree")
+        if not os.path.isdir(ref_tree):
+            subprocess.run(["git", "worktree", "add", "--detach", ref_tree, ref], cwd=ROOT,
+                           check=True, capture_output=True)
     try:
         result = {"reference": _measure(ref_tree, "reference", what, args, work),
                   "ours": _measure(ROOT, "ours", what, args, work)}
     finally:
-        subprocess.run(["git", "worktree", "remove", "--force", ref_tree], cwd=ROOT,
-                       capture_output=True)
+        if not args.ref_tree:
+            subprocess.run(["git", "worktree", "remove", "--force", ref_tree], cwd=ROOT,
+                           capture_output=True)
     if "evaluate" in what:
         for phase in ("cold", "warm"):
             a, b = (result[k]["evaluate"][phase].pop("episodes_csv") for k in ("reference", "ours"))

@@ -143,20 +143,20 @@ def test_train_run_of_other_settings_says_how_to_continue_or_restart(tmp_path):
 
 
 def test_evaluate_journal_of_other_settings_is_refused_then_restartable(tmp_path):
-    from lgas_jax._src.evaluation import evaluate as E
+    from lgas_jax._src.evaluation import journal as J
 
-    path = tmp_path / E.JOURNAL
-    assert E._open_journal(path, {"n_scenes": 3, "methods": ["Random"]}, print) == {}
+    path = tmp_path / J.JOURNAL
+    assert J.open_journal(path, {"n_scenes": 3, "methods": ["Random"]}, print) == {}
     rows = [{"method": "Random", "scene": 0}]
     (path.open("a")).write(json.dumps({"method": "Random", "start": 0, "rows": rows}) + "\n")
     with path.open("a") as f:
         f.write('{"method": "Random", "start": 1, "ro')  # a line cut by a kill
     said = []
-    done = E._open_journal(path, {"n_scenes": 3, "methods": ["Random"]}, said.append)
+    done = J.open_journal(path, {"n_scenes": 3, "methods": ["Random"]}, said.append)
     assert done == {("Random", 0): rows}
     assert said == [f"resuming from {path}: 1 episodes already run are kept"]
     assert path.read_text().endswith("}\n")  # the torn line is cut off
     with pytest.raises(ValueError, match=r"other n_scenes; rerun with its arguments to finish "
                                          r"it, or delete it and start over \(lgas evaluate "
                                          r"--restart\)"):
-        E._open_journal(path, {"n_scenes": 4, "methods": ["Random"]}, print)
+        J.open_journal(path, {"n_scenes": 4, "methods": ["Random"]}, print)

@@ -28,7 +28,7 @@ from lgas_jax._src.runtime import distributed, fileio
 from lgas_jax._src.sensing import voxels
 from lgas_jax._src.language import PromptError, make_prompt, roi_for
 from lgas_jax._src.planning import methods as methods_lib
-from lgas_jax._src.evaluation import report
+from lgas_jax._src.evaluation import journal as journal_lib, report
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.result import result_from_record
 from lgas_jax._src.evaluation.robot_pool import RobotTimePool
@@ -267,43 +267,6 @@ def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cf
     return chunks, compile_s
 
 
-JOURNAL = "episodes.partial.jsonl"
-_JOURNAL_FORMAT = "lgas-episodes"
-
-
-def _fingerprint(variables) -> str | None:
-    """sha256 of a scorer's variables (None: no net): which weights a journal was made with."""
-    if not variables:
-        return None
-    from flax import serialization
-
-    return fileio.sha256_bytes(serialization.to_bytes(jax.device_get(variables)))
-
-
-def _open_journal(path, run: dict, log) -> dict:
-    """{(method, chunk start): rows} that the journal ``path`` holds for the run ``run``; a new
-    journal starts with ``run`` as its header. A journal of another run raises ValueError."""
-    lines = fileio.read_journal(path)
-    if not lines:
-        fileio.append_durable(path, (json.dumps({"format": _JOURNAL_FORMAT, "run": run},
-                                                sort_keys=True) + "\n").encode())
-        return {}
-    head = lines[0]
-    if not isinstance(head, dict) or head.get("format") != _JOURNAL_FORMAT:
-        raise ValueError(f"{path} is not an episode journal of lgas evaluate; move it away")
-    old = head.get("run", {})
-    diff = sorted(k for k in set(old) | set(run) if old.get(k) != run.get(k))
-    if diff:
-        raise ValueError(f"{path} holds the episodes of an unfinished evaluation with other "
-                         f"{', '.join(diff)}; rerun with its arguments to finish it, or delete "
-                         f"it and start over (lgas evaluate --restart), or use another --out")
-    done = {(r["method"], r["start"]): r["rows"] for r in lines[1:]}
-    if done:
-        log(f"resuming from {path}: {sum(len(v) for v in done.values())} episodes already run "
-            f"are kept")
-    return done
-
-
 def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | None = None,
              scene_cfg: SceneConfig | None = None, nets: dict | None = None,
              allow_untrained: bool = False, batch_size: int | None = None,
@@ -370,9 +333,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                    methods=[m.name for m in chosen], batch_size=batch_size, timing=timing,
                    sensing=cfg.to_dict(), scene=repr(scene_cfg), robot=robot.to_dict(),
                    devices=1 if mesh is None else mesh.size,
-                   nets={m.name: _fingerprint(nets_of[m.name][1]) for m in chosen})
-        done = _open_journal(journal, json.loads(json.dumps(run, default=str)),
-                             log or (lambda m: None))
+                   nets={m.name: journal_lib.fingerprint(nets_of[m.name][1]) for m in chosen})
+        done = journal_lib.open_journal(journal, json.loads(json.dumps(run, default=str)),
+                                        log or (lambda m: None))
     starts = range(0, n, step)
     left = [m for m in chosen if any((m.name, a) not in done for a in starts)]
     # the workers start (their imports) while the programs compile
@@ -416,8 +379,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                 bar.set_postfix(method=m.name)
 
             def record(a, rows, name=m.name):
-                fileio.append_durable(journal, (json.dumps(
-                    {"method": name, "start": a, "rows": rows}) + "\n").encode())
+                journal_lib.append_chunk(journal, name, a, rows)
 
             rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks,
                                      cfg, step, pool, pending, bar, mesh, xla_options,
@@ -461,7 +423,7 @@ def evaluate_into(out_dir, key, n_scenes: int = 100, methods=None, *, restart: b
     import os
 
     log = log or (lambda m: None)
-    journal = os.path.join(os.fspath(out_dir), JOURNAL)
+    journal = os.path.join(os.fspath(out_dir), journal_lib.JOURNAL)
     with fileio.folder_lock(out_dir, "evaluate"):
         if restart and os.path.exists(journal):
             os.unlink(journal)

@@ -5,7 +5,6 @@ import os
 import re
 import subprocess
 import sys
-import time
 
 import matplotlib.image as mpimg
 import numpy as np
@@ -59,12 +58,8 @@ def test_demo_end_to_end(tmp_path):
     (out / "images").mkdir(parents=True)  # an earlier, longer demo's leftovers
     (out / "summary.json").write_text("{}")
     (out / "images" / "I42.png").write_bytes(b"")
-    t0 = time.perf_counter()
-    p = _lgas("demo", "--out", str(out))
-    wall = time.perf_counter() - t0
+    p = _lgas("demo", "--out", str(out))  # its time: bench/cold_start.py
     assert p.returncode == 0, p.stderr[-3000:]
-    # the budget, compile included (measured ~35-55 s on 2 shared cores)
-    assert wall < 120, f"lgas demo took {wall:.0f} s"
     s = json.loads((out / "summary.json").read_text())
     assert s["prompt"] == "show me behind the purple cylinder" and s["prompt_origin"] == "default"
     assert s["parsed"]["direction"] == "behind" and s["parsed"]["anchor_words"] == [
@@ -88,6 +83,10 @@ def test_demo_end_to_end(tmp_path):
     assert sum(len(v) for v in s["removed_per_viewpoint"]) == s["objects_moved"]
     assert s["roi"]["voxels"] > 0 and len(s["roi"]["box"]) == 2
     assert s["seconds"]["compile"] > 0 and s["seconds"]["planning"] > 0
+    # the robot time, planned in the demo's worker process, reached the summary and the verdict
+    robot = s["seconds"]["robot_modelled"]
+    assert np.isfinite(robot) and robot > 0 and s["seconds"]["robot_breakdown"]["total"] == robot
+    assert f"robot time (planned motions) {robot:.1f} s" in p.stdout
     for name in ("overview", "images_sheet", "coverage_plot", "scene_figure"):
         _png(out / s["files"][name])
     _png(out / "overview.png", (180, 320))

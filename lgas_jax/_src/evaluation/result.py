@@ -128,6 +128,12 @@ class EpisodeResult:
         "shelf", or was staged with "shelf_or_staging")."""
         return 0 if self.record is None else int(self.record.place_failed)
 
+    def with_robot_time(self, breakdown: dict) -> "EpisodeResult":
+        """This result with the robot time ``breakdown`` (``episode_robot_seconds``'s dict,
+        e.g. from a ``RobotTimePool``) of an episode run with ``robot_time=False``."""
+        return dataclasses.replace(self, robot_seconds=float(breakdown["total"]),
+                                   robot_breakdown=breakdown)
+
     @property
     def total_seconds(self) -> float:
         """Prompt parsing + planning (wall) + robot time (planned arm motions)."""

@@ -230,7 +230,8 @@ def ground_prompt(prompt, scene, grid, backend: str = "auto", after=None):
 def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
                 cfg: SensingConfig | None = None, nets: dict | None = None,
                 allow_untrained: bool = False, images: bool = True, backend: str = "auto",
-                robot: RobotTimeModel = ROBOT, after=None) -> EpisodeResult:
+                robot: RobotTimeModel = ROBOT, after=None,
+                robot_time: bool = True) -> EpisodeResult:
     """Language-guided active sensing of ONE scene (paper Alg. 2) with a registry ``method``.
 
     key: PRNG key (same key, same episode); prompt: e.g. "show me behind the purple cylinder"
@@ -239,7 +240,9 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     (``load_scorenet``); allow_untrained: run a learned method with a random net when no
     weights are shipped (warns); images: re-render I^0..I^n; backend: prompt parser backend;
     after: the previous episode's EpisodeResult (or its Roi) for a follow-up prompt that
-    refers back ("now to its left", "the other one", "and behind the mug too").
+    refers back ("now to its left", "the other one", "and behind the mug too"); robot_time
+    False: no motions planned here (robot_seconds NaN), for a caller that times the record
+    elsewhere (``RobotTimePool.submit``, then ``EpisodeResult.with_robot_time``).
     Raises ValueError (unknown method: lists the registry; bad config), PromptError (prompt).
     """
     m = methods_lib.get_method(method)
@@ -264,7 +267,8 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     res = result_from_record(rec, initial_viewpoint(scene, cfg.views), m.name,
                              prompt if isinstance(prompt, str) else "", robot, scene=scene,
                              planning_seconds=plan_s, compile_seconds=compile_s,
-                             parse_seconds=parse_s, roi=roi, command=cmd)
+                             parse_seconds=parse_s, roi=roi, command=cmd,
+                             robot_breakdown=None if robot_time else {"total": float("nan")})
     if images:
         res.images = episode_images(scene, res, cfg)
     return res

@@ -109,6 +109,16 @@ def _setup(args):
 
 
 def run(args) -> int:
+    from lgas_jax._src.evaluation.robot_pool import RobotTimePool
+
+    robot = options.robot_from_args(args)
+    # one worker plans the arm's motions while this process renders and plots; it starts now,
+    # so its imports overlap the episode's compile
+    with RobotTimePool(robot, 1 if robot.plan_motions else 0) as pool:
+        return _run(args, robot, pool)
+
+
+def _run(args, robot, pool) -> int:
     import jax
 
     from lgas_jax._src.interface.plots import episode as plots
@@ -167,7 +177,8 @@ def run(args) -> int:
     with _ticker("compiling and running the episode",
                  not args.no_progress and sys.stderr.isatty()):
         res = run_episode(jax.random.PRNGKey(args.seed), scene, roi, method.name, cfg=cfg,
-                          images=False, robot=options.robot_from_args(args))
+                          images=False, robot=robot, robot_time=False)
+    robot_time = pool.submit(scene, res.record, v0)
     _say(f"episode planned in {res.planning_seconds:.2f} s (+ {res.compile_seconds:.1f} s "
          f"compile, once per process)")
 
@@ -194,6 +205,18 @@ def run(args) -> int:
                           removed=None if removed < 0 else removed,
                           removed_label=None if removed < 0 else labels.get(removed),
                           coverage=float(res.coverage[s])))
+    files.update(images_sheet="images.png", coverage_plot="coverage.png",
+                 scene_figure="scene3d.png", scene_glb="scene.glb", summary="summary.json")
+    res.prompt = prompt  # the episode got a ready Roi, so it does not know the words
+    figs = plots.episode_figures(scene, res, cfg.cam, images, cfg.c_max)
+    for key, name in (("images", "images_sheet"), ("coverage", "coverage_plot"),
+                      ("scene", "scene_figure")):
+        plots.save_figure(figs[key], os.path.join(out, files[name]))
+    t0 = time.perf_counter()
+    export_glb(scene, os.path.join(out, files["scene_glb"]), res,
+               state=episode_belief(scene, res, cfg, depths), cfg=cfg)
+    glb_s = time.perf_counter() - t0
+    res = res.with_robot_time(robot_time.get())
     verdict = "SUCCESS" if res.success else "FAILED"
     _say(f"{verdict}: {100 * res.final_coverage:.1f}% of the ROI observed (c_max "
          f"{100 * cfg.c_max:.0f}%) with {res.unique_viewpoints} viewpoint(s) and "
@@ -206,17 +229,6 @@ def run(args) -> int:
     if res.note:
         _say(f"  note: {res.note}")
 
-    files.update(images_sheet="images.png", coverage_plot="coverage.png",
-                 scene_figure="scene3d.png", scene_glb="scene.glb", summary="summary.json")
-    res.prompt = prompt  # the episode got a ready Roi, so it does not know the words
-    figs = plots.episode_figures(scene, res, cfg.cam, images, cfg.c_max)
-    for key, name in (("images", "images_sheet"), ("coverage", "coverage_plot"),
-                      ("scene", "scene_figure")):
-        plots.save_figure(figs[key], os.path.join(out, files[name]))
-    t0 = time.perf_counter()
-    export_glb(scene, os.path.join(out, files["scene_glb"]), res,
-               state=episode_belief(scene, res, cfg, depths), cfg=cfg)
-    glb_s = time.perf_counter() - t0
     wall = time.perf_counter() - t_start
     summary = dict(
         prompt=prompt, prompt_origin=origin, scene=where, scene_seed=args.scene_seed,

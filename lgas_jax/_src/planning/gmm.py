@@ -214,14 +214,7 @@ def init(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn=None) -> GMMSt
     upper = jnp.asarray(upper, jnp.float32)
     x = uniform_samples(key, lower, upper, cfg.num_uniform)
     raw, ok = _sanitize(*_score(score_fn, feasible_fn, x))
-    order = _rank(raw, ok)
-    n, k = cfg.num_components, cfg.num_elites
-    sigma0 = cfg.init_sigma * (upper - lower) + 1e-6
-    return GMMState(lower=lower, upper=upper, means=x[order[:n]],
-                    sigmas=jnp.broadcast_to(sigma0, (n, lower.shape[0])),
-                    weights=jnp.full((n,), 1.0 / n, jnp.float32),
-                    elite_x=x[order[:k]], elite_raw=raw[order[:k]], elite_ok=ok[order[:k]],
-                    cfg=cfg)
+    return _centroids(_merge_elites(_empty_state(lower, upper, cfg), x, raw, ok))
 
 
 def ask(key, state: GMMState):
@@ -284,14 +277,19 @@ def _empty_state(lower, upper, cfg: MPCConfig) -> GMMState:
 
 def _centroids(state: GMMState) -> GMMState:
     """Alg. 1 lines 4-5 once the uniform samples are in the archive: its N best become the
-    centroids (the archive keeps the K best, K >= N, in the order ``init`` ranks them), sigma_0
-    each, weights 1/N."""
+    centroids (the archive keeps the K best, K >= N, best first), sigma_0 each, weights 1/N."""
     cfg = state.cfg
     n = cfg.num_components
     sigma0 = cfg.init_sigma * (state.upper - state.lower) + 1e-6
     return state.replace(means=state.elite_x[:n],
                          sigmas=jnp.broadcast_to(sigma0, state.sigmas.shape),
                          weights=jnp.full((n,), 1.0 / n, jnp.float32))
+
+
+def _mixture_where(pred, a: GMMState, b: GMMState) -> GMMState:
+    """``b`` with a's means, sigmas and weights where ``pred`` (a scalar bool)."""
+    return b.replace(**{f: jnp.where(pred, getattr(a, f), getattr(b, f))
+                        for f in ("means", "sigmas", "weights")})
 
 
 def _one_site_search(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn, refine: bool):
@@ -311,19 +309,17 @@ def _one_site_search(key, score_fn, lower, upper, cfg: MPCConfig, feasible_fn, r
         uniform = i < c
         counted = real[chunk] | ~uniform  # False on the uniform stage's padding
         if refine:  # the first round: the uniform stage is over, fit the centroids
-            state = jax.tree_util.tree_map(lambda a, b: jnp.where(i == c, a, b),
-                                           _centroids(state), state)
+            state = _mixture_where(i == c, _centroids(state), state)
             drawn = ask(k, state)
         else:
             drawn = uniform_samples(k, state.lower, state.upper, cfg.num_samples)
         x = jnp.where(uniform, x0[chunk], drawn)
         raw, ok = _sanitize(*_score(score_fn, feasible_fn, x))
         raw, ok = jnp.where(counted, raw, -jnp.inf), ok & counted
-        merged = _merge_elites(state, x, raw, ok)
         if not refine:
-            return merged, None
-        told = tell(state, x, raw, ok)
-        return jax.tree_util.tree_map(lambda a, b: jnp.where(uniform, a, b), merged, told), None
+            return _merge_elites(state, x, raw, ok), None
+        # tell merges x into the archive as the uniform stage must; that stage keeps the mixture
+        return _mixture_where(uniform, state, tell(state, x, raw, ok)), None
 
     state, _ = jax.lax.scan(body, _empty_state(lower, upper, cfg), jnp.arange(c + cfg.iterations))
     return result(state)

@@ -109,20 +109,16 @@ def _setup(args):
 
 
 def run(args) -> int:
-    from lgas_jax._src.evaluation.robot_pool import RobotTimePool
-
-    robot = options.robot_from_args(args)
-    # one worker plans the arm's motions while this process renders and plots; it starts now,
-    # so its imports overlap the episode's compile
-    with RobotTimePool(robot, 1 if robot.plan_motions else 0) as pool:
-        return _run(args, robot, pool)
+    with contextlib.ExitStack() as stack:  # closes the robot-time worker however the run ends
+        return _run(args, stack)
 
 
-def _run(args, robot, pool) -> int:
+def _run(args, stack) -> int:
     import jax
 
     from lgas_jax._src.interface.plots import episode as plots
     from lgas_jax._src.evaluation.result import episode_belief
+    from lgas_jax._src.evaluation.robot_pool import RobotTimePool
     from lgas_jax._src.interface.glb import export_glb
     from lgas_jax._src.runtime.fileio import atomic_write_json
     from lgas_jax._src.evaluation.runner import run_episode
@@ -137,6 +133,10 @@ def _run(args, robot, pool) -> int:
     # parsed before anything renders or compiles: a bad prompt costs seconds (exit 2, one line)
     roi, cmd = ground_prompt(prompt, scene, cfg.grid)
     parse_s = time.perf_counter() - t0
+    robot = options.robot_from_args(args)
+    # one worker plans the arm's motions while this process renders and plots; it starts once
+    # the prompt is good, so its imports overlap the episode's compile
+    pool = stack.enter_context(RobotTimePool(robot, 1 if robot.plan_motions else 0))
     out = args.out
     previous = _previous_run(out)
     os.makedirs(os.path.join(out, "images"), exist_ok=True)

@@ -29,6 +29,10 @@ LOG="$OUT/run.log"
 export PYTHONUNBUFFERED=1
 now() { date +%s.%N; }
 python -c "import jax; print('jax', jax.__version__, jax.devices())" 2>&1 | tee -a "$LOG"
+# the card's name (train/model_card.py reads the machine from this line)
+command -v nvidia-smi > /dev/null && nvidia-smi --query-gpu=name,memory.total --format=csv,noheader \
+  2>&1 | sed 's/^/gpu /' | tee -a "$LOG"
+echo "generator_commit ${GENERATOR_COMMIT:-unknown}" | tee -a "$LOG"
 t0=$(now)
 gen() {  # gen N: lgas generate of N samples into $DATA (resumes what is there)
   python -m lgas_jax._src.interface.cli.main generate --samples "$1" --shard-size "$SHARD" \

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 
 import jax
 import numpy as np
@@ -156,6 +157,35 @@ def test_cli_on_generated_dataset(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["split"] == "test"
     with pytest.raises(ValueError, match="not a 'roi' net"):
         T.heldout_metrics(data, "roi", str(tmp_path / "run"))
+    # train/heldout.py pools every split ("all"); train/ship.py copies the run into a weights
+    # folder with those scores as its test metrics
+    heldout, ship = (_script(name) for name in ("heldout", "ship"))
+    best = str(tmp_path / "run" / "best.msgpack")
+    scores = heldout.score(str(data), {"scene": [best]})
+    assert scores[f"scene|{best}|all"]["n"] == 144
+    assert scores[f"scene|{best}|test"]["rmse_points"] == pytest.approx(meta["test"]["rmse_points"])
+    run = tmp_path / "shipped_run"
+    run.mkdir()
+    for ext in (".msgpack", ".json"):
+        shutil.copyfile(tmp_path / "run" / f"best{ext}", run / f"scene_best{ext}")
+    scores[f"scene|{run}/scene_best.msgpack|all"] = scores[f"scene|{best}|all"]
+    (tmp_path / "w").mkdir()
+    shipped = ship.ship(str(run), scores, "lgas generate --seed 7", "another seed", ("scene",),
+                        weights=str(tmp_path / "w"))["scene"]
+    assert shipped["test"]["n"] == 144 and shipped["run_test"] == meta["test"]
+    assert shipped["test_data"]["split"] == "all"
+    assert isinstance(ckpt.load_checkpoint(tmp_path / "w" / "scorenet")[0], nets.ScoreNet)
+
+
+def _script(name):
+    """train/NAME.py as a module."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "train", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"train_{name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def test_load_scorenet_shipped_or_clear_error():

@@ -37,24 +37,33 @@ def _data_section(run_dir: str, meta: dict) -> tuple[str, dict]:
     readme = os.path.join(run_dir, "README.md")
     notes = log + (open(readme).read() if os.path.exists(readme) else "")
     gpu = re.search(r"(NVIDIA [A-Z][^,\n:]*?)(?:,|:| in | jax|\n)", notes)
+    commit = re.search(r"generator_commit ([0-9a-f]{7,40})", log)
     c = m["config"]
     if checksum != meta["data_checksum"]:
         raise SystemExit(f"{run_dir}/manifest.json is not the dataset the weights were trained on")
     return f"""`lgas generate --samples {m['n_samples']} --shard-size {m['shard_size']} --seed {m['seed']}` (in
 `train/gpu_run.sh`) on one {gpu.group(1) if gpu else 'NVIDIA GPU'}: {m['n_samples']} samples from
 {m['n_samples'] // (c['situations'] * c['views_per_situation'])} random scenes ({c['situations']} situations x {c['views_per_situation']} views each), split by scene
-0.8/0.1/0.1 -> {m['counts']}. Data checksum `{checksum}`; `lgas generate` took
+0.8/0.1/0.1 -> {m['counts']}{f", scene generator of commit `{commit.group(1)}`" if commit else ""}. Data checksum `{checksum}`; `lgas generate` took
 {float(gen.group(1)) if gen else float('nan'):.1f} s for all of it, compile and shard writing included. Log: `{run_dir}/`.""", c
 
 
 def _test_data(meta: dict) -> str:
-    """Where the test metrics come from when not from the training dataset's test split."""
+    """Where the test metrics come from when not from the training dataset's test split, and
+    the training dataset's own test split beside them (``run_test``, train/ship.py)."""
     lines = []
     for k in FILES:
         t = meta[k].get("test_data")
         if t:
-            lines.append(f"{FILES[k][1]}'s test metrics are on the {t['split']} split of "
+            where = ("all samples" if t["split"] == "all" else f"the {t['split']} split")
+            lines.append(f"{FILES[k][1]}'s test metrics are on {where} of "
                          f"`{t['command']}` (data checksum `{t['data_checksum']}`): {t['why']}.")
+        r = meta[k].get("run_test")
+        if r:
+            lines.append(f"{FILES[k][1]} on its training dataset's own test split ({r['n']} "
+                         f"samples of scenes never trained on): RMSE {r['rmse_points']:.2f}, MAE "
+                         f"{r['mae_points']:.2f}, Spearman {r['spearman']:.3f}, predict-the-mean "
+                         f"RMSE {r['mean_baseline_rmse_points']:.2f}.")
     return "\n".join(lines)
 
 
@@ -89,7 +98,7 @@ MSE, keyed shuffling, validation every epoch, best-validation checkpoint, early 
 (`--schedule cosine --weight-decay W`: cosine decay of the learning rate to 1/100 over
 `--epochs`, AdamW; otherwise Adam at a constant rate).
 
-## Held-out metrics (test split: scenes never seen in training)
+## Held-out metrics (scenes never seen in training)
 
 | net | target | test RMSE (points) | test MAE | test Spearman | predict-the-mean RMSE | val RMSE | best epoch |
 | --- | --- | --- | --- | --- | --- | --- | --- |
@@ -97,7 +106,8 @@ MSE, keyed shuffling, validation every epoch, best-validation checkpoint, early 
 {_row(FILES['scene'][1], meta['scene'], FILES['scene'][2])}
 
 {_test_data(meta)}
-Targets: ROI-ScoreNet test RMSE <= 4.5 coverage points and Spearman >= 0.95 on the arm's task.
+Targets, on a dataset whose seed is disjoint from the training data's: test RMSE <= 4.5 coverage
+points and Spearman >= 0.95.
 {note}
 
 Architecture: 3 x (Conv3d k4 -> ReLU -> BatchNorm -> MaxPool 2) with 16/32/64 channels, a 1x1x1

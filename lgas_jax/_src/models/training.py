@@ -468,17 +468,21 @@ def heldout_metrics(data_dir, kind: str, weights="shipped", split: str = "test",
                     batch: int = 64) -> dict:
     """``regression_metrics`` of trained weights on one split of a dataset directory, against
     the train split's mean: how shipped (``"shipped"``) or fine-tuned nets (a checkpoint path)
-    do on another task's held-out scenes, without training."""
+    do on another task's held-out scenes, without training. ``split="all"``: every sample of
+    the dataset, for a dataset none of whose scenes the weights were trained on (another
+    seed)."""
     from lgas_jax._src.models.checkpoint import load_checkpoint, load_scorenet
 
     check_choice("heldout_metrics", "kind", kind, tuple(TARGETS))
-    check_choice("heldout_metrics", "split", split, samples_lib.SPLITS)
+    check_choice("heldout_metrics", "split", split, samples_lib.SPLITS + ("all",))
     net, variables = load_scorenet(kind) if weights == "shipped" else load_checkpoint(weights)
     if not isinstance(net, NETS[kind]):
         raise ValueError(f"weights {weights!r} are a {type(net).__name__}, not a {kind!r} net")
-    data = _check_samples(samples_lib.load_split(data_dir, split), split, net.cfg)
-    mean_target = float(np.mean(getattr(samples_lib.load_split(data_dir, "train"),
-                                        TARGETS[kind])))
+    parts = {k: samples_lib.load_split(data_dir, k) for k in samples_lib.SPLITS
+             if split in (k, "all") or k == "train"}
+    data = _check_samples(parts[split] if split != "all" else samples_lib.concat_samples(
+        parts[k] for k in samples_lib.SPLITS), split, net.cfg)
+    mean_target = float(np.mean(getattr(parts["train"], TARGETS[kind])))
     _, _, predict = make_step_fns(net, 1e-3)
     pred = predict_all(predict, jax.tree_util.tree_map(jnp.asarray, variables),
                        _device_data(data, kind, net.use_roi), batch)

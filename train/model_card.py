@@ -1,7 +1,7 @@
 """Write lgas_jax/weights/MODEL_CARD.md from the shipped checkpoints' metadata and the dataset
 manifests of the runs that made them.
 
-    python train/model_card.py --roi results/gpu_run_4 --scene results/gpu_run_2 [--note TEXT]
+    python train/model_card.py --roi results/gpu_run_7 --scene results/gpu_run_7 [--note TEXT]
 
 Each run folder holds the dataset's ``manifest.json`` and the run's ``run.log`` (the output of
 ``train/gpu_run.sh``, whose first ``NVIDIA ...`` line names the GPU).
@@ -52,27 +52,35 @@ def _test_data(meta: dict) -> str:
     """Where the test metrics come from when not from the training dataset's test split, and
     the training dataset's own test split beside them (``run_test``, train/ship.py)."""
     lines = []
-    for k in FILES:
-        t = meta[k].get("test_data")
-        if t:
+    tests = {k: meta[k].get("test_data") for k in FILES}
+    for k, t in tests.items():
+        if t and (k == "roi" or t != tests["roi"]):
             where = ("all samples" if t["split"] == "all" else f"the {t['split']} split")
-            lines.append(f"{FILES[k][1]}'s test metrics are on {where} of "
+            who = ("Both nets'" if k == "roi" and t == tests["scene"] else f"{FILES[k][1]}'s")
+            lines.append(f"{who} test metrics are on {where} of "
                          f"`{t['command']}` (data checksum `{t['data_checksum']}`): {t['why']}.")
+    for k in FILES:
         r = meta[k].get("run_test")
         if r:
             lines.append(f"{FILES[k][1]} on its training dataset's own test split ({r['n']} "
                          f"samples of scenes never trained on): RMSE {r['rmse_points']:.2f}, MAE "
                          f"{r['mae_points']:.2f}, Spearman {r['spearman']:.3f}, predict-the-mean "
                          f"RMSE {r['mean_baseline_rmse_points']:.2f}.")
-    return "\n".join(lines)
+    return "\n\n".join(lines)
 
 
 def main(runs: dict, note: str = "") -> str:
     meta = {k: json.load(open(os.path.join(WEIGHTS, FILES[k][0]))) for k in FILES}
     sections = {k: _data_section(runs[k], meta[k]) for k in FILES}
     c = sections["roi"][1]  # the sampler settings shared by both datasets
-    data = "\n\n".join(f"**{FILES[k][1]}** (`{FILES[k][0][:-5]}.*`): {sections[k][0]}"
-                       for k in FILES)
+    if sections["roi"][0] == sections["scene"][0]:  # one dataset trained both nets
+        data = (" and ".join(f"**{FILES[k][1]}** (`{FILES[k][0][:-5]}.*`)" for k in FILES)
+                + f", both on one dataset: {sections['roi'][0]}")
+        same = "The dataset's sampler"
+    else:
+        data = "\n\n".join(f"**{FILES[k][1]}** (`{FILES[k][0][:-5]}.*`): {sections[k][0]}"
+                           for k in FILES)
+        same = "Both datasets use the same sampler"
     training = "\n".join(f"- {FILES[k][1]}: `{meta[k]['command']}`" for k in FILES)
     card = f"""# Shipped scorer weights
 
@@ -85,7 +93,7 @@ the metrics and the command; its `sha256` field checks the `.msgpack` (flax msgp
 
 {data}
 
-Both datasets use the same sampler: per situation, ROI from a random (anchor, direction) with a
+{same}: per situation, ROI from a random (anchor, direction) with a
 non-empty ROI; S^t after v0 plus 0-{c['max_history']} feasible views with 0-{c['max_removed']} objects removed and
 restored; candidate views from the feasible sampler (half with the look-at point in the ROI box).
 Camera {c['width']}x{c['height']}, hfov {c['hfov_deg']:.2f} deg; voxels {c['voxel']} m over {c['grid_extent']} m.

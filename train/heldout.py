@@ -24,27 +24,28 @@ from lgas_jax._src.models.training import heldout_metrics  # noqa: E402
 SPLITS = samples.SPLITS + ("all",)
 
 
-def score(data: str, weights: dict, batch: int = 64) -> dict:
-    """{"kind|weights|split": metrics} for weights {kind: [weights, ...]} on every split."""
+def score(data: str, weights: dict, batch: int = 64, splits=SPLITS) -> dict:
+    """{"kind|weights|split": metrics} for weights {kind: [weights, ...]} on ``splits``."""
     out = {"data": os.path.abspath(data), "data_checksum": samples.manifest_checksum(data),
            "manifest": {k: samples.load_manifest(data)[k] for k in ("n_samples", "seed",
                                                                      "counts")}}
     for kind, ws in weights.items():
         for w in ws:
-            for split in SPLITS:
+            for split in splits:
                 out[f"{kind}|{w}|{split}"] = heldout_metrics(data, kind, w, split, batch)
     return out
 
 
 def table(scores: dict) -> str:
     """A markdown table: RMSE points / Spearman per weights and split."""
-    rows = ["| net | weights | " + " | ".join(f"{s} RMSE / Spearman" for s in SPLITS) + " |",
-            "| --- | --- |" + " --- |" * len(SPLITS)]
+    splits = [s for s in SPLITS if any(k.endswith(f"|{s}") for k in scores)]
+    rows = ["| net | weights | " + " | ".join(f"{s} RMSE / Spearman" for s in splits) + " |",
+            "| --- | --- |" + " --- |" * len(splits)]
     keys = sorted({k.rsplit("|", 1)[0] for k in scores if k.count("|") == 2})
     for key in keys:
         kind, w = key.split("|")
         cells = [f"{scores[f'{key}|{s}']['rmse_points']:.2f} / {scores[f'{key}|{s}']['spearman']:.3f}"
-                 f" (n={scores[f'{key}|{s}']['n']})" for s in SPLITS]
+                 f" (n={scores[f'{key}|{s}']['n']})" for s in splits]
         rows.append(f"| {kind} | {w} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -55,9 +56,11 @@ def main(argv=None) -> dict:
     p.add_argument("--roi", nargs="*", default=[], metavar="WEIGHTS", help="ROI-ScoreNet weights")
     p.add_argument("--scene", nargs="*", default=[], metavar="WEIGHTS", help="ScoreNet weights")
     p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--splits", nargs="+", default=list(SPLITS), choices=SPLITS,
+                   help="splits to score (default: every split and all pooled)")
     p.add_argument("--out", default=None, help="write the scores here (JSON)")
     a = p.parse_args(argv)
-    scores = score(a.data, {"roi": a.roi, "scene": a.scene}, a.batch)
+    scores = score(a.data, {"roi": a.roi, "scene": a.scene}, a.batch, a.splits)
     if a.out:
         with open(a.out, "w") as f:
             json.dump(scores, f, indent=1)

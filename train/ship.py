@@ -65,6 +65,8 @@ if __name__ == "__main__":
     p.add_argument("--why", required=True, help="why these are the test metrics (one clause)")
     p.add_argument("--kinds", nargs="+", default=["roi", "scene"])
     a = p.parse_args()
-    metas = ship(a.run, json.load(open(a.scores)), a.test_command, a.why, a.kinds)
+    with open(a.scores) as f:
+        scores = json.load(f)
+    metas = ship(a.run, scores, a.test_command, a.why, a.kinds)
     for k, m in metas.items():
         print(k, json.dumps(m["test"]))

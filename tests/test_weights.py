@@ -1,10 +1,12 @@
 """The shipped weights on fresh held-out scenes generated here (never seen in training)."""
-# The shipped nets were trained on the previous scene generator (0.25-0.40 m shelves, the first
-# catalog). On 60 fresh samples (6 scenes) of the current generator they measure 8.90 (roi) and
-# 8.10 (scene) RMSE points, Spearman 0.88 and 0.82, on CPU; on 400 held-out samples of the
-# generator they were trained on, 4.38 and 3.19 (lgas_jax/weights/MODEL_CARD.md). The accuracy
-# bounds below are the shipped nets' targets (room for the sampling noise of 60 samples): they
-# hold again once the nets are retrained on the current scenes, and the strict xfail then fails.
+# The shipped nets were fine-tuned on 60,000 samples (seed 0) of the current scene generator
+# (lgas_jax/weights/MODEL_CARD.md, results/gpu_run_7/). On 800 held-out samples (80 scenes,
+# seed 7) they measure RMSE 3.58 (roi) and 2.33 (scene) points, Spearman 0.985 and 0.991: the
+# targets (RMSE <= 4.5, Spearman >= 0.95) are met. The 60 samples here (6 scenes, seed 4242)
+# measure 4.02 / 0.943 (roi) and 2.51 / 0.954 (scene) on CPU, against 8.90 / 0.88 and
+# 8.10 / 0.82 for the nets trained on the previous generator; the bounds below are those
+# numbers with room for the arithmetic's platform noise. Six scenes are too few for a rank
+# correlation at the target's precision: the slow test checks the targets on 30 scenes.
 
 import jax
 import numpy as np
@@ -15,13 +17,14 @@ from lgas_jax._src.data.datagen import make_samples
 from lgas_jax._src.models.predict import TRUNK_DTYPES, predict_coverage
 from lgas_jax._src.models.training import regression_metrics
 
-BOUNDS = {"roi": 6.0, "scene": 5.0}  # RMSE points
+BOUNDS = {"roi": 4.3, "scene": 2.8}  # RMSE points, the 60 samples
+SPEARMAN = 0.93  # the 60 samples (6 scenes)
+TARGET_RMSE, TARGET_SPEARMAN = 4.5, 0.95  # on a dataset of another seed than the training data's
 
 
-@pytest.fixture(scope="module")
-def predictions():
-    """{kind: ({dtype: predictions (60,)}, target (60,))} on fresh samples."""
-    s = make_samples(jax.random.PRNGKey(4242), 60, batch_scenes=6)
+def _predictions(seed: int, n: int):
+    """{kind: ({dtype: predictions (n,)}, target (n,))} on n fresh samples (10 per scene)."""
+    s = make_samples(jax.random.PRNGKey(seed), n, batch_scenes=6)
     out = {}
     for kind, target in (("roi", s.coverage), ("scene", s.scene_coverage)):
         net, variables = load_scorenet(kind)
@@ -34,6 +37,11 @@ def predictions():
     return out
 
 
+@pytest.fixture(scope="module")
+def predictions():
+    return _predictions(4242, 60)
+
+
 def test_bfloat16_trunk_predicts_as_float32(predictions):
     """A bfloat16 trunk (the planner's fast option) predicts within a point of float32."""
     for kind, (preds, target) in predictions.items():
@@ -42,12 +50,20 @@ def test_bfloat16_trunk_predicts_as_float32(predictions):
         assert abs(m16["rmse_points"] - m["rmse_points"]) < 0.2, (kind, m, m16)
 
 
-@pytest.mark.xfail(strict=True, reason="the shipped nets were trained on the previous scene "
-                   "generator; retrained on the current one they meet these bounds again")
-def test_shipped_scorers_predict_held_out_coverage(predictions):
+def _check(predictions, rmse: dict, spearman: float):
     for kind, (preds, target) in predictions.items():
         m = regression_metrics(preds["float32"], target)
         base = float(np.sqrt(np.mean((target - target.mean()) ** 2))) * 100
-        assert m["rmse_points"] < BOUNDS[kind], (kind, m)
-        assert m["rmse_points"] < 0.6 * base, (kind, m, base)
-        assert m["spearman"] > 0.85, (kind, m)
+        assert m["rmse_points"] < rmse[kind], (kind, m)
+        assert m["rmse_points"] < 0.3 * base, (kind, m, base)
+        assert m["spearman"] > spearman, (kind, m)
+
+
+def test_shipped_scorers_predict_held_out_coverage(predictions):
+    _check(predictions, BOUNDS, SPEARMAN)
+
+
+@pytest.mark.slow
+def test_shipped_scorers_meet_the_targets_on_30_scenes():
+    """The targets on 300 fresh samples (30 scenes of a seed no training set used)."""
+    _check(_predictions(4343, 300), {"roi": TARGET_RMSE, "scene": TARGET_RMSE}, TARGET_SPEARMAN)

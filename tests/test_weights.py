@@ -4,8 +4,9 @@
 # seed 7) they measure RMSE 3.58 (roi) and 2.33 (scene) points, Spearman 0.985 and 0.991: the
 # targets (RMSE <= 4.5, Spearman >= 0.95) are met. The 60 samples here (6 scenes, seed 4242)
 # measure 4.02 / 0.943 (roi) and 2.51 / 0.954 (scene) on CPU, against 8.90 / 0.88 and
-# 8.10 / 0.82 for the nets trained on the previous generator; the bounds below are those
-# numbers with room for the arithmetic's platform noise. Six scenes are too few for a rank
+# 8.10 / 0.82 for the nets trained on the previous generator; with full front rows
+# (SceneConfig.front_span) 3.18 / 0.955 and 2.53 / 0.966. The bounds below hold for both with
+# room for the arithmetic's platform noise. Six scenes are too few for a rank
 # correlation at the target's precision: the slow test checks the targets on 30 scenes.
 
 import jax

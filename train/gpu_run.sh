@@ -5,7 +5,9 @@
 # line of ../shared/gpu/wheels.sh:   bash train/gpu_run.sh
 # A dry run on a CPU:   SAMPLES=200 SHARD=20 EPOCHS=1 BATCH_SCENES=2 bash train/gpu_run.sh
 # Within one device call: GEN_TIMEOUT=240 bounds generation (the whole shards written are the
-# dataset); TRAIN_ARGS='--init shipped' fine-tunes the shipped nets instead of training anew.
+# dataset); TRAIN_ARGS='--init shipped' fine-tunes the shipped nets instead of training anew;
+# GENERATOR_COMMIT=<commit> records the scene generator's commit in run.log (the device's copy
+# of the tree has no git history), with the GPU's name, for train/model_card.py.
 # $OUT ends with the weights (KIND_best.msgpack) and meta.tgz (logs, manifest, metadata, and
 # KIND_test.json: the test metrics of a run TRAIN_TIMEOUT stopped; `tar xzf meta.tgz` before
 # train/model_card.py reads the folder).

@@ -32,9 +32,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from common import device_info  # noqa: E402
 
 
-def run(method_name, cfg, scenes, tasks, keys, log_prefix, limit=None, log=True):
+def run(method_name, cfg, scenes, tasks, keys, log_prefix, limit=None, log=True, only=None):
     """Each scene's record of ``method_name`` under ``cfg``, one scene per call (the CPU's
-    fastest layout, as evaluate's default batch of 1). -> list of dict rows."""
+    fastest layout, as evaluate's default batch of 1). -> list of dict rows. only: run just
+    these scene indices."""
     from lgas_jax._src.evaluation.runner import compiled_episode, episode_args
     from lgas_jax._src.planning import methods as methods_lib
 
@@ -42,7 +43,7 @@ def run(method_name, cfg, scenes, tasks, keys, log_prefix, limit=None, log=True)
     scorer, variables = methods_lib.resolve_scorer(m, None, cfg.grid, False)
     rows = []
     n = len(tasks) if limit is None else min(limit, len(tasks))
-    for i in range(n):
+    for i in (range(n) if only is None else only):
         sc = jax.tree_util.tree_map(lambda x: x[i], scenes)
         t = tasks[i]
         args = episode_args(keys[i], sc, t.roi.box, t.roi.mask, variables, m.policy)
@@ -71,10 +72,26 @@ def quartiles(x):
     return dict(q1=float(q[0]), median=float(q[1]), q3=float(q[2]))
 
 
+def _summary(rows):
+    return dict(views_alone_rate=float(np.mean([r["success"] for r in rows])),
+                first_view=quartiles([r["first_view"] for r in rows]),
+                overview=quartiles([r["coverage0"] for r in rows]),
+                final_views_only=quartiles([r["final"] for r in rows]),
+                n_objects=quartiles([r["n_objects"] for r in rows]),
+                directions={d: float(np.mean([r["success"] for r in rows
+                                              if r["direction"] == d]))
+                            for d in sorted({r["direction"] for r in rows})})
+
+
 def measure(n_scenes: int, seed: int = 0, ideal: int = 0, ideal_method: str = "ours",
-            scene_cfg=None, log: bool = True) -> dict:
+            scene_cfg=None, log: bool = True, rule: bool = True) -> dict:
     """The measurement (module doc) on the first ``n_scenes`` scenes of ``lgas evaluate --seed
-    seed``; ``ideal``: also run ``ideal_method`` with ideal manipulation on the first N."""
+    seed``; ``ideal``: also run ``ideal_method`` with ideal manipulation on the first N.
+
+    rule: also the scene set ``lgas evaluate`` uses (``scene_set.evaluation_scenes``): the
+    scenes that the acceptance rule ``needs_manipulation`` rejects are replaced, and the Oracle
+    runs on the replacements, so the rate is given on both sets (``without_rule``, and the
+    top-level keys for the evaluation's set); the ideal run uses the evaluation's set."""
     from lgas_jax._src.evaluation.evaluate import make_tasks
     from lgas_jax._src.planning.config import SensingConfig
     from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
@@ -91,16 +108,36 @@ def measure(n_scenes: int, seed: int = 0, ideal: int = 0, ideal_method: str = "o
     views_cfg = base.replace(max_removals_per_view=0)
     oracle = run("Oracle", views_cfg, scenes, tasks, keys, "oracle-views-only", log=log)
     out = dict(machine=device_info(), seed=seed, n_scenes=n, scene_config=repr(scene_cfg),
-               lgas_jax=os.path.dirname(__import__("lgas_jax").__file__),
-               views_alone_rate=float(np.mean([r["success"] for r in oracle])),
-               first_view=quartiles([r["first_view"] for r in oracle]),
-               overview=quartiles([r["coverage0"] for r in oracle]),
-               final_views_only=quartiles([r["final"] for r in oracle]),
-               n_objects=quartiles([r["n_objects"] for r in oracle]),
-               directions={d: float(np.mean([r["success"] for r in oracle
-                                             if r["direction"] == d]))
-                           for d in sorted({r["direction"] for r in oracle})},
-               oracle=oracle)
+               lgas_jax=os.path.dirname(__import__("lgas_jax").__file__), rule=rule)
+    if rule:
+        from lgas_jax._src.evaluation.scene_set import evaluation_scenes
+
+        t1 = time.perf_counter()
+        r_scenes, r_tasks, stats = evaluation_scenes(k_scene, k_prompt, scene_cfg, n, base)
+        rule_s = time.perf_counter() - t1
+        new = [p for p, (b, _) in enumerate(stats["source"]) if b > 0]
+        extra = {r["scene"]: r for r in run("Oracle", views_cfg, r_scenes, r_tasks, keys,
+                                            "oracle-views-only (replacement)", log=log,
+                                            only=new)}
+        kept = [extra.get(p, oracle[p]) for p in range(n)]
+        dense0 = {i: c for b, i, c, _ in stats["tried"] if b == 0}
+        for r in oracle:
+            r["dense"] = dense0.get(r["scene"])
+        rejected0 = [r for r in oracle if r["dense"] is None or r["dense"] >= base.c_max]
+        out.update(_summary(kept), oracle=kept, without_rule=dict(_summary(oracle), oracle=oracle),
+                   rule_stats=dict({k: v for k, v in stats.items() if k != "tried"},
+                                   rejected_of_first=len(rejected0),
+                                   rejected_fraction=stats["candidates"] and
+                                   (stats["rejected_views"] + stats["rejected_prompt"])
+                                   / stats["candidates"],
+                                   oracle_success_among_rejected=float(np.mean(
+                                       [r["success"] for r in rejected0])) if rejected0 else None,
+                                   seconds=rule_s, seconds_per_candidate=rule_s
+                                   / max(stats["candidates"], 1)),
+                   dense_coverage=quartiles([c for c in stats["dense_coverage"]]))
+        scenes, tasks = r_scenes, r_tasks
+    else:
+        out.update(_summary(oracle), oracle=oracle)
     if ideal:
         if "manipulation" in SensingConfig.__dataclass_fields__:
             ideal_cfg = base.replace(manipulation="ideal")
@@ -127,6 +164,8 @@ def main(argv=None):
     p.add_argument("--ideal-method", default="ours")
     p.add_argument("--scene", action="append", default=[], metavar="FIELD=VALUE",
                    help="a SceneConfig field for this run, e.g. shelf_height='(0.25, 0.32)'")
+    p.add_argument("--no-rule", action="store_true",
+                   help="only the scenes as sampled, without the evaluation's acceptance rule")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
 
@@ -134,8 +173,13 @@ def main(argv=None):
 
     scene_cfg = SceneConfig(**{f: ast.literal_eval(v) for f, v in
                                (item.split("=", 1) for item in a.scene)})
-    out = measure(a.n_scenes, a.seed, a.ideal, a.ideal_method, scene_cfg)
+    out = measure(a.n_scenes, a.seed, a.ideal, a.ideal_method, scene_cfg, rule=not a.no_rule)
     summary = {k: v for k, v in out.items() if k not in ("oracle", "ideal")}
+    if "without_rule" in summary:
+        summary["without_rule"] = {k: v for k, v in summary["without_rule"].items()
+                                   if k != "oracle"}
+    for k in ("source", "dense_coverage"):
+        summary.get("rule_stats", {}).pop(k, None)
     print(json.dumps(summary, indent=1))
     if a.out:
         with open(a.out, "w") as f:

@@ -340,3 +340,19 @@ def test_make_prompt_with_grid_skips_empty_rois(hand_scene):
     seen = {make_prompt(jax.random.key(k), hand_scene, grid=coarse, slots=[6])[2]
             for k in range(30)}
     assert seen and "right" not in seen
+
+
+def test_make_prompt_min_extent_skips_slivers_at_a_wall(hand_scene):
+    from lgas_jax._src.language.prompts import roi_extents
+
+    coarse = GridConfig(voxel=0.1, extent=(1.0, 1.4, 0.4))
+    ext = roi_extents(hand_scene)
+    pos, lo, hi = (np.asarray(a) for a in (hand_scene.obj_pos, hand_scene.shelf_lo,
+                                            hand_scene.shelf_hi))
+    assert np.allclose(ext[:, DIRECTIONS.index("behind")], hi[0] - pos[:, 0])
+    assert np.allclose(ext[:, DIRECTIONS.index("right")], pos[:, 1] - lo[1])
+    floor = 0.5 * float(np.median(ext))  # some pairs fall below it, most do not
+    assert (ext < floor).any()
+    for k in range(30):
+        _, slot, d = make_prompt(jax.random.key(k), hand_scene, grid=coarse, min_extent=floor)
+        assert ext[slot, DIRECTIONS.index(d)] >= floor

@@ -128,6 +128,33 @@ def test_large_objects_toward_the_front(scenes):
     assert rel[act & large].mean() < rel[act & ~large].mean() - 0.1
 
 
+def _front_row_fill(scenes):
+    """Per scene: the width the objects standing at the opening cover, over the interior's."""
+    from lgas_jax._src.scene.scene import rest_extents
+
+    out = []
+    for i in range(scenes.batch_shape[0]):
+        sc = scenes[i]
+        ex, ey, _ = (np.asarray(a) for a in rest_extents(jnp.asarray(sc.slot_types), sc.obj_size,
+                                                         sc.obj_lying))
+        q = np.asarray(sc.obj_quat)
+        yaw = 2 * np.arctan2(q[:, 3], q[:, 0])
+        c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
+        hx, hy = c * ex + s * ey, s * ex + c * ey
+        lo, hi = np.asarray(sc.shelf_lo), np.asarray(sc.shelf_hi)
+        front = np.asarray(sc.active) & (np.asarray(sc.obj_pos)[:, 0] - hx < lo[0] + 0.02)
+        out.append((2 * hy[front]).sum() / (hi[1] - lo[1]))
+    return np.asarray(out)
+
+
+def test_front_row_spans_the_opening_whatever_the_count(scenes):
+    # the tall large items are stocked first: a front row across the opening even on a shelf of
+    # 10 objects (with the count alone deciding, front_span=0, 1 in 4 of 200 front rows covered
+    # less than 72% of the width, 1 in 20 less than 53%; now 1 in 20 less than 75%)
+    fill = _front_row_fill(scenes)
+    assert np.median(fill) >= 0.8 and np.mean(fill >= 0.7) >= 0.9, fill.round(2)
+
+
 def test_catalog_has_what_the_paper_needs():
     shapes = {it.shape for it in catalog.CATALOG}
     colors = {c for it in catalog.CATALOG for c in it.colors}

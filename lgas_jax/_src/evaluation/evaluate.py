@@ -27,6 +27,7 @@ import numpy as np
 from lgas_jax._src.runtime import distributed, fileio, program_cache
 from lgas_jax._src.sensing import voxels
 from lgas_jax._src.language import PromptError, make_prompt, roi_for
+from lgas_jax._src.language.prompts import MIN_ROI_EXTENT
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import journal as journal_lib, report
 from lgas_jax._src.planning.config import SensingConfig
@@ -106,21 +107,24 @@ def make_tasks(key, scenes, n: int, grid, backend: str = "auto") -> list:
     from lgas_jax._src.language import parse_prompt
 
     parse_prompt("show me behind the box", backend=backend)  # load the parser outside timing
-    tasks = []
-    for i in range(n):
-        sc = scenes[i]
-        text, slot, direction = make_prompt(jax.random.fold_in(key, i), sc, grid=grid)
-        t0 = time.perf_counter()
-        try:
-            roi, cmd = ground_prompt(text, sc, grid, backend)
-            ok = roi.anchor == slot and cmd.direction == direction
-        except PromptError:
-            ok = False
-        dt = time.perf_counter() - t0
-        if not ok:
-            roi = roi_for(sc, slot, direction, grid)
-        tasks.append(Task(i, text, slot, direction, roi, region_density(sc, roi), ok, dt))
-    return tasks
+    return [make_task(jax.random.fold_in(key, i), scenes[i], grid, backend, i)
+            for i in range(n)]
+
+
+def make_task(key, scene, grid, backend: str = "auto", index: int = 0) -> Task:
+    """ONE scene's prompt (``make_prompt`` with ``MIN_ROI_EXTENT``), parsed and grounded like
+    a user's; PromptError when the scene has no object to ask about."""
+    text, slot, direction = make_prompt(key, scene, grid=grid, min_extent=MIN_ROI_EXTENT)
+    t0 = time.perf_counter()
+    try:
+        roi, cmd = ground_prompt(text, scene, grid, backend)
+        ok = roi.anchor == slot and cmd.direction == direction
+    except PromptError:
+        ok = False
+    dt = time.perf_counter() - t0
+    if not ok:
+        roi = roi_for(scene, slot, direction, grid)
+    return Task(index, text, slot, direction, roi, region_density(scene, roi), ok, dt)
 
 
 def _take(tree, idx):

@@ -69,12 +69,16 @@ def _fill(template: str, where: str, obj: str) -> str:
 
 
 def make_prompt(key, scene, *, template: int | None = None, slots=None,
-                grid: GridConfig | None = None, forms=None):
+                grid: GridConfig | None = None, forms=None, min_extent: float = 0.0):
     """A random prompt for ONE scene: (text, anchor slot, direction name). Same key, same output.
 
     Only objects with an unambiguous ``describe`` are anchors. template: force one index of
     TEMPLATES (corpus tests); slots: restrict the anchor to these slots; grid: draw only
     (anchor, direction) pairs whose ROI on this grid is not empty (data generation).
+    min_extent (m, with grid): draw only pairs whose ROI runs at least this far from the
+    anchor's centre to the wall on its side (``roi_extents``), where the scene has such a pair:
+    "left of" an object that stands at the left wall asks about a sliver that holds nothing
+    (the evaluation's prompts, ``MIN_ROI_EXTENT``); 0 (default) keeps every non-empty ROI.
     forms: None (the paper's prompts, above) or names of ``FORMS`` (``make_request``): then
     the anchor and direction are what ``roi_from_prompt`` gives as ``Roi.anchor`` and
     ``Roi.direction`` (-1 for a part of the shelf; "behind+left", "between", "whole").
@@ -95,6 +99,10 @@ def make_prompt(key, scene, *, template: int | None = None, slots=None,
         pairs = [(k, d) for k in sorted(named) for d in lx.DIRECTIONS]
     else:
         ok = np.asarray(roi_nonempty(scene, grid))
+        if min_extent > 0:
+            wide = ok & (roi_extents(scene) >= min_extent)
+            if any(wide[k].any() for k in named):
+                ok = wide
         pairs = [(k, d) for k in sorted(named) for i, d in enumerate(lx.DIRECTIONS) if ok[k, i]]
     if not pairs:
         raise PromptError("No object of the scene can be described unambiguously with a "
@@ -110,6 +118,23 @@ def make_prompt(key, scene, *, template: int | None = None, slots=None,
     forms = DIRECTION_FORMS[direction]
     where = forms[int(rng.integers(len(forms)))]
     return _fill(TEMPLATES[tpl], where, named[slot]), slot, direction
+
+
+# The evaluation's prompts ask about regions that can hold an object: an ROI runs at least
+# this far from its anchor's centre to the wall (5 voxels of 2 cm; a soup can is 6.6 cm
+# across). Of 200 evaluation prompts, 35 ran less far; views alone covered half of them.
+MIN_ROI_EXTENT = 0.10
+
+
+def roi_extents(scene) -> np.ndarray:
+    """(K, D) metres from each slot's centre to the interior's wall along each direction
+    (DIRECTIONS order), the length of ``roi_box`` on its axis. ONE scene."""
+    pos = np.asarray(scene.obj_pos, np.float64)
+    lo, hi = np.asarray(scene.shelf_lo, np.float64), np.asarray(scene.shelf_hi, np.float64)
+    out = np.zeros((pos.shape[0], len(lx.DIRECTIONS)))
+    for i, (a, sgn) in enumerate(zip(lx.DIRECTION_AXIS, lx.DIRECTION_SIGN)):
+        out[:, i] = hi[a] - pos[:, a] if sgn > 0 else pos[:, a] - lo[a]
+    return np.maximum(out, 0.0)
 
 
 def _rng(key) -> np.random.Generator:

@@ -57,7 +57,9 @@ class SceneConfig:
     the robot (boxes) or from the shelf's axes (the rest); tall_fraction: a large object
     standing at least this fraction of the shelf's height tall joins the rows along the
     opening, and large slots take such items four times as often as shorter ones (a home
-    shelf's spacing follows what it holds).
+    shelf's spacing follows what it holds); front_span: such row items are among the objects
+    first, until their widths span this many times the opening (1: a full front row whatever
+    the object count; 0: the count alone decides, as drawn at random).
 
     The shelf's ranges lie inside the paper's (width 70-140 cm, height 25-40, depth 50-100,
     30-70 cm from the robot, 30-60 above the ground), narrowed where the arm or the objects
@@ -82,6 +84,7 @@ class SceneConfig:
     large_fraction: float = struct.field(pytree_node=False, default=0.85)
     yaw_jitter_deg: float = struct.field(pytree_node=False, default=10.0)
     tall_fraction: float = struct.field(pytree_node=False, default=0.75)
+    front_span: float = struct.field(pytree_node=False, default=1.0)
 
     def __post_init__(self):
         for name in ("shelf_width", "shelf_height", "shelf_depth", "shelf_distance",
@@ -100,6 +103,7 @@ class SceneConfig:
         check_number("SceneConfig", "large_fraction", self.large_fraction, 0.0, 1.0)
         check_number("SceneConfig", "yaw_jitter_deg", self.yaw_jitter_deg, 0.0, 180.0)
         check_number("SceneConfig", "tall_fraction", self.tall_fraction, 0.0, 1.0)
+        check_number("SceneConfig", "front_span", self.front_span, 0.0, 4.0)
         check_number("SceneConfig", "front_fraction", self.front_fraction, 0.0, 1.0,
                      lo_open=True)
         if self.shelf_height[0] < 0.2:
@@ -238,44 +242,46 @@ def fits_height(types, size, lying, height):
     return 2 * rest_extents(types, size, lying)[2] <= height - _HEAD_ROOM
 
 
-def _front_rows(order, member, half, lo, hi, x_max):
+def _front_rows(order, member, half, lo, hi, x_max, max_rows: int = 6):
     """Large standing objects stocked in rows along the opening, as on a home shelf (paper §IV:
     they "block a majority of the view for any camera angle"): in ``order``, each ``member``
-    joins the current row while the row's footprints (world AABB half extents ``half`` (K, 2),
-    ``_GAP`` apart) fit across the interior, else starts the next row just behind the deepest
-    object of this one; a row's objects share its front line and spread evenly across the
-    width, so its gaps are as narrow as its contents allow. Objects whose row would reach past
-    ``x_max`` are left to the free placement. -> (pos_xy (K, 2), placed (K,) bool)."""
+    joins the first row that still has room across the interior for its footprint (world AABB
+    half extents ``half`` (K, 2), ``_GAP`` apart), as a person fills the front row's last gap
+    with a narrower packet before starting the next row; each row stands just behind the
+    deepest object of the one before it. A row's objects share its front line and spread
+    evenly across the width, so its gaps are as narrow as its contents allow. Objects whose
+    row would reach past ``x_max``, or that find no room in ``max_rows`` rows, are left to
+    the free placement. -> (pos_xy (K, 2), placed (K,) bool)."""
     K = order.shape[0]
     width = hi[1] - lo[1] - 2 * _WALL_GAP
     w = 2 * half[:, 1] + _GAP  # each object's share of a row
     d = 2 * half[:, 0]
 
-    def step(carry, s):
-        row, used, front, deep = carry
-        new_row = member[s] & (used + w[s] > width) & (used > 0)
-        front = jnp.where(new_row, front + deep + _GAP, front)
-        row = row + new_row
-        used, deep = jnp.where(new_row, 0.0, used), jnp.where(new_row, 0.0, deep)
-        ok = member[s] & (front + d[s] <= x_max) & (w[s] <= width)
-        out = (jnp.where(ok, row, -1), used, front)
-        used = used + jnp.where(ok, w[s], 0.0)
-        deep = jnp.maximum(deep, jnp.where(ok, d[s], 0.0))
-        return (row, used, front, deep), out
+    def step(used, s):
+        room = member[s] & (used + w[s] <= width)
+        r = jnp.argmax(room)  # the first row with room
+        ok = room[r]
+        offset = used[r]
+        used = used.at[r].add(jnp.where(ok, w[s], 0.0))
+        return used, (jnp.where(ok, r, -1), offset)
 
-    init = (jnp.int32(0), jnp.float32(0.0), lo[0] + _WALL_GAP, jnp.float32(0.0))
-    _, (row_o, offset_o, front_o) = jax.lax.scan(step, init, order)
-    row, offset, front = (jnp.zeros_like(a).at[order].set(a) for a in (row_o, offset_o, front_o))
-    placed = row >= 0
-    r = jnp.where(placed, row, K)  # out of range: dropped from the sums below
-    total = jnp.zeros(K + 1).at[r].add(jnp.where(placed, w, 0.0))[:K]
-    count = jnp.zeros(K + 1).at[r].add(placed.astype(jnp.float32))[:K]
+    _, (row_o, offset_o) = jax.lax.scan(step, jnp.zeros(max_rows), order)
+    row, offset = (jnp.zeros_like(a).at[order].set(a) for a in (row_o, offset_o))
+    in_row = row >= 0
+    r = jnp.where(in_row, row, max_rows)  # out of range: dropped from the sums below
+    deep = jnp.zeros(max_rows + 1).at[r].max(jnp.where(in_row, d, 0.0))[:max_rows]
+    total = jnp.zeros(max_rows + 1).at[r].add(jnp.where(in_row, w, 0.0))[:max_rows]
+    count = jnp.zeros(max_rows + 1).at[r].add(in_row.astype(jnp.float32))[:max_rows]
+    fronts = lo[0] + _WALL_GAP + jnp.cumsum(deep + _GAP) - (deep + _GAP)
+    rc = jnp.clip(row, 0, max_rows - 1)
+    front = fronts[rc]
+    placed = in_row & (front + d <= x_max)
     # the rank of each object in its row (rows are filled in ``order``)
     pos_in_order = jnp.zeros(K, jnp.int32).at[order].set(jnp.arange(K))
-    same = (row[:, None] == row[None, :]) & placed[None, :] & \
+    same = (row[:, None] == row[None, :]) & in_row[None, :] & \
         (pos_in_order[None, :] < pos_in_order[:, None])
     rank = same.sum(1)
-    spare = (width - total[jnp.clip(row, 0, K - 1)]) / (count[jnp.clip(row, 0, K - 1)] + 1)
+    spare = (width - total[rc]) / (count[rc] + 1)
     y = lo[1] + _WALL_GAP + spare * (rank + 1) + offset + w / 2
     x = front + half[:, 0]
     return jnp.where(placed[:, None], jnp.stack([x, y], -1), 0.0), placed
@@ -292,8 +298,6 @@ def _sample_scene(key, cfg: SceneConfig) -> Scene:
     height = hi[2] - lo[2]
 
     n = jax.random.randint(k_n, (), cfg.num_objects[0], cfg.num_objects[1] + 1)
-    rank = jnp.argsort(jax.random.uniform(k_perm, (K,)))
-    chosen = jnp.zeros(K, bool).at[rank].set(jnp.arange(K) < n)
 
     # item per slot, among the catalog items of the slot's primitive type that fit under this
     # shelf's top standing or lying (at their largest size); a slot is large with probability
@@ -335,16 +339,32 @@ def _sample_scene(key, cfg: SceneConfig) -> Scene:
     jitter = jnp.deg2rad(cfg.yaw_jitter_deg)
     yaw = base + jax.random.uniform(k_yaw, (K,), minval=-jitter, maxval=jitter)
 
+    # Which n slots the shelf holds: a stocked shelf's front is full whatever else it holds,
+    # so the tall large items that stand in the rows along the opening are taken first, in a
+    # random order, until their shares of a row (footprint width + _GAP) span front_span
+    # times the interior's width; the rest of the count is drawn at random from the other
+    # slots. (With the count alone deciding, a 10-object shelf had a front row with gaps
+    # that the views looked through: bench/views_alone.py.)
+    depth = hi[0] - lo[0]
+    c, sn = jnp.abs(jnp.cos(yaw)), jnp.abs(jnp.sin(yaw))
+    half_all = jnp.stack([c * ex + sn * ey, sn * ex + c * ey], -1)  # (K, 2) world AABB halves
+    row_ok = fits & large & ~lying & (2 * zc >= cfg.tall_fraction * height)
+    u = jax.random.uniform(k_perm, (K,))
+    share = jnp.where(row_ok, 2 * half_all[:, 1] + _GAP, 0.0)
+    by_u = jnp.argsort(u)
+    before = jnp.cumsum(share[by_u]) - share[by_u]  # row width of the earlier row items
+    width_in = hi[1] - lo[1] - 2 * _WALL_GAP
+    stock = jnp.zeros(K, bool).at[by_u].set(row_ok[by_u] & (before < cfg.front_span * width_in))
+    rank = jnp.argsort(u - 2.0 * stock)  # stocked row items first, then the rest by u
+    chosen = jnp.zeros(K, bool).at[rank].set(jnp.arange(K) < n)
+
     # chosen slots first, large before small (they go to the front row first); unchosen slots
     # follow as stand-ins for chosen ones that found no room
     prio = 4.0 * (chosen & fits) + 2.0 * fits + large.astype(jnp.float32) + jax.random.uniform(
         k_ord, (K,))
     order = jnp.argsort(-prio)
-    depth = hi[0] - lo[0]
-    c, sn = jnp.abs(jnp.cos(yaw)), jnp.abs(jnp.sin(yaw))
-    half_all = jnp.stack([c * ex + sn * ey, sn * ex + c * ey], -1)  # (K, 2) world AABB halves
     n_flush = _CANDIDATES // 4
-    in_row = chosen & fits & large & ~lying & (2 * zc >= cfg.tall_fraction * height)
+    in_row = chosen & row_ok
     pos_xy, placed = _front_rows(order, in_row, half_all, lo, hi,
                                  lo[0] + cfg.front_fraction * depth)
 

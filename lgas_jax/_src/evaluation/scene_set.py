@@ -1,0 +1,185 @@
+"""The evaluation's scene set: scenes that need manipulation (paper §III-E, §IV).
+
+The paper builds its test scenes so that "the ROI cannot be fully covered by simply changing
+viewpoints but requires object manipulation" (§III-E), with large objects in front "to block
+a majority of the view for any camera angle" (§IV). The generator (``scene.sample_scene``)
+builds such shelves -- rows of tall objects along the opening -- but a randomized shelf still
+now and then leaves its ROI in sight: a row with a gap in front of it, a region beside the
+row's end. ``dense_views_coverage`` measures that without any planner: the ROI coverage that a
+fixed, dense set of arm-feasible viewpoints reaches together, with no object moved.
+``needs_manipulation`` is the acceptance rule built on it: a (scene, prompt) pair enters the
+evaluation's scene set (``lgas evaluate``, Table I) only when those views together stay below
+c_max. Training data does not go through it (the nets learn from every scene).
+
+The candidate views do not depend on any method's search: camera positions on a grid in front
+of the opening (``DENSE_STANDOFFS`` x ``DENSE_COLUMNS`` across the width x ``DENSE_LEVELS``
+heights), each looking at the ROI box's centre and at a point low in it, kept when the arm can
+take them on the overview's belief (``arm.view_feasible``, as the planners test their views),
+observed with the robot's camera after the overview. Deterministic: the arm's IK restarts use a
+fixed key.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from lgas_jax._src.arm.feasibility import view_feasible
+from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.sensing import render as render_lib
+from lgas_jax._src.sensing.views import initial_viewpoint
+from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate
+
+# Camera positions: this far (m) in front of the opening (the viewpoints' standoff is 0.45 m),
+# in DENSE_COLUMNS columns across the opening from wall to wall (1 cm in) and at these
+# fractions of its height, from just above the floor to just below the top: the planners'
+# views stand anywhere in that box, and the Oracle's best views-alone sequences use its
+# corners (low cameras beside a wall looking across the shelf).
+DENSE_STANDOFFS = (0.05, 0.17, 0.30, 0.43)
+DENSE_COLUMNS = 5
+DENSE_LEVELS = (0.03, 0.5, 0.97)
+# Look-at points: the ROI box's centre, and its centre a fifth of the way up (what the floor's
+# objects hide lies low; a second aim point low in the box keeps it in the frame).
+DENSE_AIM_HEIGHTS = (0.5, 0.2)
+_IK_KEY = 0x5E7  # fixed: the set is the same on every run
+
+
+def dense_views(scene, roi_box):
+    """The fixed candidate viewpoints of one scene and ROI box: (N, 6) camera position then
+    look-at point, N = len(DENSE_STANDOFFS) * DENSE_COLUMNS * len(DENSE_LEVELS) *
+    len(DENSE_AIM_HEIGHTS). Pure JAX."""
+    lo, hi = jnp.asarray(scene.shelf_lo), jnp.asarray(scene.shelf_hi)
+    box = jnp.asarray(roi_box, jnp.float32)
+    xs = lo[0] - jnp.asarray(DENSE_STANDOFFS, jnp.float32)
+    ys = jnp.linspace(lo[1] + 0.01, hi[1] - 0.01, DENSE_COLUMNS)
+    zs = lo[2] + jnp.asarray(DENSE_LEVELS, jnp.float32) * (hi[2] - lo[2])
+    p = jnp.stack(jnp.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
+    eps = 1e-3  # look-at points strictly inside the interior (views.feasible)
+    centre = (box[0] + box[1]) / 2
+    aims = jnp.stack([centre.at[2].set(box[0, 2] + a * (box[1, 2] - box[0, 2]))
+                      for a in DENSE_AIM_HEIGHTS])
+    aims = jnp.clip(aims, lo + eps, hi - eps)
+    p = jnp.repeat(p, aims.shape[0], axis=0)
+    f = jnp.tile(aims, (p.shape[0] // aims.shape[0], 1))
+    return jnp.concatenate([p, f], -1)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg",))
+def dense_views_coverage(scene, roi_box, roi_mask, cfg: SensingConfig):
+    """ROI coverage of the overview and every arm-feasible ``dense_views`` together, no object
+    moved, on ONE scene: -> (coverage (), best single view's coverage (), feasible views ()).
+
+    The belief after the overview (as every episode starts, ``integrate_overview``) is what the
+    arm's feasibility test sees; the views are observed with ``cfg.cam`` from the true scene.
+    "Best single view": the highest coverage of the overview plus one of these views.
+    """
+    state0 = init_grid(scene, cfg.grid)
+    v0 = initial_viewpoint(scene, cfg.views)
+    state0 = integrate(state0, render_lib.render_jit(scene, v0, cfg.cam).depth, v0, cfg.cam)
+    views = dense_views(scene, roi_box)
+    ok = view_feasible(jax.random.PRNGKey(_IK_KEY), views, scene, state0, cfg.views,
+                       cfg.arm.gripper)
+
+    def step(carry, x):
+        state, best = carry
+        view, use = x
+        depth = render_lib.render_jit(scene, view, cfg.cam).depth
+        one = coverage(integrate(state0, depth, view, cfg.cam), roi_mask)
+        new = integrate(state, depth, view, cfg.cam)
+        state = jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, state)
+        return (state, jnp.where(use, jnp.maximum(best, one), best)), None
+
+    (state, best), _ = jax.lax.scan(step, (state0, coverage(state0, roi_mask)), (views, ok))
+    return coverage(state, roi_mask), best, ok.sum()
+
+
+def needs_manipulation(scene, roi, cfg: SensingConfig | None = None) -> bool:
+    """The acceptance rule of the evaluation's scene set (paper §III-E: "the ROI cannot be
+    fully covered by simply changing viewpoints but requires object manipulation"): True when
+    the overview and every arm-feasible view of the fixed dense set (``dense_views``) together,
+    with no object moved, cover less than ``cfg.c_max`` of the ROI. ``roi``: a
+    ``language.roi.Roi`` of ONE scene."""
+    cfg = SensingConfig() if cfg is None else cfg
+    cov, _, _ = dense_views_coverage(scene, roi.box, roi.mask, cfg)
+    return bool(np.asarray(cov) < cfg.c_max)
+
+
+# Candidate scenes come in blocks of the set's size; a set whose rule rejects more than this
+# many blocks' worth stops with an error instead of sampling on (about 1 in 10 is rejected on
+# the default generator).
+MAX_BLOCKS = 8
+
+
+def evaluation_scenes(k_scene, k_prompt, scene_cfg, n: int, cfg: SensingConfig | None = None,
+                      backend: str = "auto", rule: bool = True, log=None):
+    """The evaluation's ``n`` scenes and prompts (``lgas evaluate``, Table I): -> (scenes (a
+    batch of n), tasks (list of ``evaluate.Task``), stats dict).
+
+    Block 0 is ``sample_scenes(k_scene, scene_cfg, n)`` with ``make_task`` prompts from
+    ``fold_in(k_prompt, i)``, the set without the rule. With ``rule`` (default), a scene of it
+    that ``needs_manipulation`` rejects, or that has no object to ask about, gives its place
+    to the next accepted candidate of block b = 1, 2, ... (scenes from ``fold_in(k_scene, b)``,
+    prompts from ``fold_in(fold_in(k_prompt, b), i)``), in order: the accepted scenes of block
+    0 keep their places, and the same key gives the same set. stats: candidates tried,
+    rejected because views alone reach c_max (``rejected_views``) or for want of a prompt
+    (``rejected_prompt``), each kept scene's dense-view coverage (``dense_coverage``) and
+    source (block, index), and every candidate's (block, index, coverage, accepted)
+    (``tried``).
+    """
+    from lgas_jax._src.evaluation.evaluate import make_task, make_tasks
+    from lgas_jax._src.language import PromptError, parse_prompt
+    from lgas_jax._src.scene.scene import sample_scenes
+
+    cfg = SensingConfig() if cfg is None else cfg
+    log = log or (lambda m: None)
+    block0 = sample_scenes(k_scene, scene_cfg, n)
+    if not rule:
+        return block0, make_tasks(k_prompt, block0, n, cfg.grid, backend), dict(rule=False)
+    parse_prompt("show me behind the box", backend=backend)  # load the parser outside timing
+    kept, tasks, dense, source = [], [], [], []
+    stats = dict(rule=True, candidates=0, rejected_views=0, rejected_prompt=0)
+    want = []  # places of block 0 whose scene was rejected, in order
+    tried = []  # (block, index, dense coverage or None without a prompt, accepted)
+    for b in range(MAX_BLOCKS + 1):
+        if b and not want:
+            break
+        scenes = block0 if b == 0 else sample_scenes(jax.random.fold_in(k_scene, b), scene_cfg,
+                                                     n)
+        kp = k_prompt if b == 0 else jax.random.fold_in(k_prompt, b)
+        for i in range(n):
+            if b and not want:
+                break
+            place = i if b == 0 else want[0]
+            stats["candidates"] += 1
+            sc = scenes[i]
+            try:
+                t = make_task(jax.random.fold_in(kp, i), sc, cfg.grid, backend, place)
+                cov = float(dense_views_coverage(sc, t.roi.box, t.roi.mask, cfg)[0])
+                accept = cov < cfg.c_max
+                stats["rejected_views"] += not accept
+            except PromptError:
+                stats["rejected_prompt"] += 1
+                cov, accept = None, False
+            tried.append((b, i, cov, accept))
+            if not accept:
+                if b == 0:
+                    want.append(i)
+                continue
+            if b:
+                want.pop(0)
+            kept.append((place, sc)), tasks.append(t), dense.append(cov), source.append((b, i))
+        if b == 0:
+            log(f"scene set: {n - len(want)} of {n} scenes kept, {len(want)} to replace")
+    if want:
+        raise RuntimeError(f"the evaluation's scene rule rejected too many candidates: "
+                           f"{len(want)} of {n} places unfilled after {stats['candidates']} "
+                           f"(needs_manipulation, paper §III-E)")
+    order = np.argsort([p for p, _ in kept])
+    scenes = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs),
+                                    *[kept[j][1] for j in order])
+    stats.update(dense_coverage=[dense[j] for j in order], source=[source[j] for j in order],
+                 tried=tried)
+    return scenes, [tasks[j] for j in order], stats

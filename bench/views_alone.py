@@ -83,15 +83,36 @@ def _summary(rows):
                             for d in sorted({r["direction"] for r in rows})})
 
 
+def _reused(path, n, seed, scene_cfg, prompts):
+    """The sampled scenes' Oracle rows from an earlier ``--no-rule`` run's JSON at ``path``
+    (same seed, generator and prompts), waiting for the file: so that the two halves of the
+    measurement can run side by side in two processes."""
+    while not os.path.exists(path):
+        time.sleep(10)
+    time.sleep(2)  # let the writer finish
+    with open(path) as f:
+        old = json.load(f)
+    if (old["seed"], old["scene_config"]) != (seed, repr(scene_cfg)) or old["n_scenes"] < n:
+        raise ValueError(f"{path} measured another scene set: seed {old['seed']}, "
+                         f"{old['n_scenes']} scenes, {old['scene_config']}")
+    rows = old["oracle"][:n]
+    if [r["prompt"] for r in rows] != prompts:
+        raise ValueError(f"{path} has other prompts (another tree's make_prompt?)")
+    return rows
+
+
 def measure(n_scenes: int, seed: int = 0, ideal: int = 0, ideal_method: str = "ours",
-            scene_cfg=None, log: bool = True, rule: bool = True) -> dict:
+            scene_cfg=None, log: bool = True, rule: bool = True, reuse=None,
+            partial=None) -> dict:
     """The measurement (module doc) on the first ``n_scenes`` scenes of ``lgas evaluate --seed
     seed``; ``ideal``: also run ``ideal_method`` with ideal manipulation on the first N.
 
     rule: also the scene set ``lgas evaluate`` uses (``scene_set.evaluation_scenes``): the
     scenes that the acceptance rule ``needs_manipulation`` rejects are replaced, and the Oracle
     runs on the replacements, so the rate is given on both sets (``without_rule``, and the
-    top-level keys for the evaluation's set); the ideal run uses the evaluation's set."""
+    top-level keys for the evaluation's set); the ideal run uses the evaluation's set.
+    reuse: the path of a ``--no-rule`` run's JSON whose Oracle rows stand for the sampled
+    scenes' (``_reused``); partial: a path where this process's own rows go first."""
     from lgas_jax._src.evaluation.evaluate import make_tasks
     from lgas_jax._src.planning.config import SensingConfig
     from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
@@ -106,49 +127,56 @@ def measure(n_scenes: int, seed: int = 0, ideal: int = 0, ideal_method: str = "o
     tasks = make_tasks(k_prompt, scenes, n, base.grid)
     t0 = time.perf_counter()
     views_cfg = base.replace(max_removals_per_view=0)
-    oracle = run("Oracle", views_cfg, scenes, tasks, keys, "oracle-views-only", log=log)
+    if reuse is None:
+        oracle = run("Oracle", views_cfg, scenes, tasks, keys, "oracle-views-only", log=log)
     out = dict(machine=device_info(), seed=seed, n_scenes=n, scene_config=repr(scene_cfg),
                lgas_jax=os.path.dirname(__import__("lgas_jax").__file__), rule=rule)
+    ev_scenes, ev_tasks, extra = scenes, tasks, {}
     if rule:
         from lgas_jax._src.evaluation.scene_set import evaluation_scenes
 
         t1 = time.perf_counter()
-        r_scenes, r_tasks, stats = evaluation_scenes(k_scene, k_prompt, scene_cfg, n, base)
+        ev_scenes, ev_tasks, stats = evaluation_scenes(k_scene, k_prompt, scene_cfg, n, base)
         rule_s = time.perf_counter() - t1
         new = [p for p, (b, _) in enumerate(stats["source"]) if b > 0]
-        extra = {r["scene"]: r for r in run("Oracle", views_cfg, r_scenes, r_tasks, keys,
+        extra = {r["scene"]: r for r in run("Oracle", views_cfg, ev_scenes, ev_tasks, keys,
                                             "oracle-views-only (replacement)", log=log,
                                             only=new)}
-        kept = [extra.get(p, oracle[p]) for p in range(n)]
-        dense0 = {i: c for b, i, c, _ in stats["tried"] if b == 0}
-        for r in oracle:
-            r["dense"] = dense0.get(r["scene"])
-        rejected0 = [r for r in oracle if r["dense"] is None or r["dense"] >= base.c_max]
-        out.update(_summary(kept), oracle=kept, without_rule=dict(_summary(oracle), oracle=oracle),
-                   rule_stats=dict({k: v for k, v in stats.items() if k != "tried"},
-                                   rejected_of_first=len(rejected0),
-                                   rejected_fraction=stats["candidates"] and
-                                   (stats["rejected_views"] + stats["rejected_prompt"])
-                                   / stats["candidates"],
-                                   oracle_success_among_rejected=float(np.mean(
-                                       [r["success"] for r in rejected0])) if rejected0 else None,
-                                   seconds=rule_s, seconds_per_candidate=rule_s
-                                   / max(stats["candidates"], 1)),
-                   dense_coverage=quartiles([c for c in stats["dense_coverage"]]))
-        scenes, tasks = r_scenes, r_tasks
-    else:
-        out.update(_summary(oracle), oracle=oracle)
     if ideal:
         if "manipulation" in SensingConfig.__dataclass_fields__:
             ideal_cfg = base.replace(manipulation="ideal")
         else:  # an older tree: the same removals spelled out
             ideal_cfg = base.replace(grasp=None, relocation="staging")
-        rows = run(ideal_method, ideal_cfg, scenes, tasks, keys, f"{ideal_method}-ideal",
+        rows = run(ideal_method, ideal_cfg, ev_scenes, ev_tasks, keys, f"{ideal_method}-ideal",
                    limit=ideal, log=log)
         out.update(ideal_method=ideal_method, ideal_scenes=len(rows),
                    ideal_success_rate=float(np.mean([r["success"] for r in rows])),
                    ideal_moved_mean=float(np.mean([r["moved"] for r in rows])),
                    ideal_views_mean=float(np.mean([r["views"] for r in rows])), ideal=rows)
+    if partial is not None:  # what this process measured, in case the rest fails
+        with open(partial, "w") as f:
+            json.dump(dict(out, replacements=list(extra.values()),
+                           rule_stats=stats if rule else None), f, default=str)
+    if reuse is not None:
+        oracle = _reused(reuse, n, seed, scene_cfg, [t.prompt for t in tasks])
+    if rule:
+        kept = [extra.get(p, oracle[p]) for p in range(n)]
+        dense0 = {i: (c, ok) for b, i, c, ok in stats["tried"] if b == 0}
+        for r in oracle:
+            r["dense"], r["accepted"] = dense0[r["scene"]]
+        rejected0 = [r for r in oracle if not r["accepted"]]
+        tried = stats["candidates"]
+        out.update(_summary(kept), oracle=kept, without_rule=dict(_summary(oracle), oracle=oracle),
+                   rule_stats=dict({k: v for k, v in stats.items() if k != "tried"},
+                                   rejected_of_first=len(rejected0),
+                                   rejected_fraction=(stats["rejected_views"]
+                                                      + stats["rejected_prompt"]) / tried,
+                                   oracle_success_among_rejected=float(np.mean(
+                                       [r["success"] for r in rejected0])) if rejected0 else None,
+                                   seconds=rule_s, seconds_per_candidate=rule_s / tried),
+                   dense_coverage=quartiles(stats["dense_coverage"]))
+    else:
+        out.update(_summary(oracle), oracle=oracle)
     out["wall_s"] = time.perf_counter() - t0
     return out
 
@@ -166,6 +194,9 @@ def main(argv=None):
                    help="a SceneConfig field for this run, e.g. shelf_height='(0.25, 0.32)'")
     p.add_argument("--no-rule", action="store_true",
                    help="only the scenes as sampled, without the evaluation's acceptance rule")
+    p.add_argument("--reuse", default=None, metavar="JSON",
+                   help="take the sampled scenes' Oracle rows from this --no-rule run's output "
+                        "(waits for it): the two halves side by side in two processes")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
 
@@ -173,7 +204,8 @@ def main(argv=None):
 
     scene_cfg = SceneConfig(**{f: ast.literal_eval(v) for f, v in
                                (item.split("=", 1) for item in a.scene)})
-    out = measure(a.n_scenes, a.seed, a.ideal, a.ideal_method, scene_cfg, rule=not a.no_rule)
+    out = measure(a.n_scenes, a.seed, a.ideal, a.ideal_method, scene_cfg, rule=not a.no_rule,
+                  reuse=a.reuse, partial=a.out and a.out + ".partial")
     summary = {k: v for k, v in out.items() if k not in ("oracle", "ideal")}
     if "without_rule" in summary:
         summary["without_rule"] = {k: v for k, v in summary["without_rule"].items()

@@ -32,7 +32,7 @@ def test_dense_views_are_fixed_and_stand_in_front_of_the_opening():
     box = roi_box(sc, 0, 3)  # in front of the small box
     v = np.asarray(scene_set.dense_views(sc, box))
     n = (len(scene_set.DENSE_STANDOFFS) * scene_set.DENSE_COLUMNS * len(scene_set.DENSE_LEVELS)
-         * len(scene_set.DENSE_AIM_HEIGHTS))
+         * len(scene_set.DENSE_AIMS))
     assert v.shape == (n, 6)
     p, f = v[:, :3], v[:, 3:]
     assert (p[:, 0] < LO[0]).all() and (p[:, 0] >= LO[0] - 0.45).all()

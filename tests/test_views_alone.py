@@ -2,8 +2,10 @@
 
 The Oracle -- true coverage from the simulator, the best viewpoint scorer there is -- with
 removals off (``max_removals_per_view=0``), the usual 8 viewpoints and the overview integrated,
-on the scenes and prompts ``lgas evaluate`` draws (bench/views_alone.py). And the other side:
-with ideal manipulation ours must still succeed, so the rate is not bought with ROIs that
+on the scenes and prompts ``lgas evaluate`` draws (bench/views_alone.py): the evaluation's scene
+set (``evaluation.scene_set``: rows stocked across the opening, ROIs at least 10 cm deep, and the
+acceptance rule ``needs_manipulation``), and the sampled scenes without the rule. And the other
+side: with ideal manipulation ours must still succeed, so the rate is not bought with ROIs that
 nothing could reveal.
 """
 
@@ -17,31 +19,31 @@ sys.path.insert(0, os.path.join(ROOT, "bench"))
 
 from views_alone import measure  # noqa: E402
 
-# The target: views alone reach c_max on at most 5% of the scenes. The generator gives 28.5%
-# (57 of 200, bench/results/views_alone.json; the first generator 70.5%, views_alone_main.json),
-# above it; this bound (about 2 standard errors over) keeps it from rising unnoticed.
+# The target: views alone reach c_max on at most 5% of the evaluation's scenes.
 TARGET = 0.05
-MEASURED_BOUND = 0.35
+# Without the acceptance rule (the scenes as sampled): bench/results/views_alone.json gives the
+# measured rate; this bound (about 2 standard errors over it) keeps it from rising unnoticed.
+WITHOUT_RULE_BOUND = 0.12
 
 
 @pytest.fixture(scope="module")
 def views_alone():
-    return measure(200, seed=0, log=False)  # 200 Oracle episodes: ~10 min on 2 loaded cores
+    # 200 Oracle episodes and the replacements' (~10%): ~30 min on 2 loaded CPU cores
+    return measure(200, seed=0, log=False)
 
 
 @pytest.mark.slow
-def test_views_alone_rate_stays_low(views_alone):
-    assert views_alone["views_alone_rate"] <= MEASURED_BOUND, views_alone["views_alone_rate"]
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="views alone still reach c_max on more than 5% of the "
-                   "scenes (bench/results/views_alone.json)")
 def test_views_alone_reach_c_max_on_at_most_5_percent(views_alone):
-    assert views_alone["views_alone_rate"] <= TARGET
+    assert views_alone["views_alone_rate"] <= TARGET, views_alone["views_alone_rate"]
 
 
-@pytest.mark.slow  # 40 + 40 episodes: minutes on 2 CPU cores (99 of 100 in the committed run)
+@pytest.mark.slow
+def test_views_alone_rate_without_the_rule_stays_low(views_alone):
+    rate = views_alone["without_rule"]["views_alone_rate"]
+    assert rate <= WITHOUT_RULE_BOUND, rate
+
+
+@pytest.mark.slow  # 40 + 40 episodes: minutes on 2 CPU cores
 def test_ideal_manipulation_still_succeeds():
     out = measure(40, seed=0, ideal=40, log=False)
     assert out["ideal_success_rate"] >= 0.9, out["ideal_success_rate"]

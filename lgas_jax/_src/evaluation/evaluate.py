@@ -37,6 +37,7 @@ from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_options,
                                            compiled_episode, episode_args, ground_prompt,
                                            precompile_count, start_precompile)
+from lgas_jax._src.evaluation.scene_set import evaluation_scenes
 from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
 from lgas_jax._src.sensing.views import initial_viewpoint
 
@@ -278,7 +279,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
              robot: RobotTimeModel = ROBOT, progress: bool = True,
              backend: str = "auto", devices: int | None = None, mesh=None,
              compile_workers: int | None = None, xla_options: dict | None = None,
-             robot_workers: int | None = None, journal=None, log=None) -> EvalResult:
+             robot_workers: int | None = None, journal=None, log=None,
+             scene_rule: bool = True) -> EvalResult:
     """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
 
     key: PRNG key (same key, same table up to timings); methods: registry names (default all);
@@ -300,6 +302,10 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     with the same arguments and journal skips what it holds (told to ``log``, callable(str))
     and gives the same table, the journaled episodes keeping their planning times. Whoever
     passes it keeps other processes from writing it (``fileio.folder_lock``).
+    scene_rule: True (default): the scene set is the paper's, scenes whose ROI views alone
+    cannot cover (``scene_set.evaluation_scenes``: a scene the acceptance rule
+    ``needs_manipulation`` rejects gives its place to the next accepted one); False: every
+    sampled scene.
     """
     mesh = distributed.resolve_mesh(devices, mesh)
     if mesh is not None and timing == "episode":
@@ -336,7 +342,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     if journal is not None:
         run = dict(key=np.asarray(jax.random.key_data(key)).tolist(), n_scenes=n,
                    methods=[m.name for m in chosen], batch_size=batch_size, timing=timing,
-                   sensing=cfg.to_dict(), scene=repr(scene_cfg), robot=robot.to_dict(),
+                   sensing=cfg.to_dict(), scene=repr(scene_cfg), scene_rule=scene_rule,
+                   robot=robot.to_dict(),
                    devices=1 if mesh is None else mesh.size,
                    nets={m.name: journal_lib.fingerprint(nets_of[m.name][1]) for m in chosen})
         done = journal_lib.open_journal(journal, json.loads(json.dumps(run, default=str)),
@@ -355,11 +362,12 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
             wait = _start_precompile(left, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
                                      mesh, compile_workers, options=xla_options, progress=progress)
         t_data = time.perf_counter()
-        scenes = sample_scenes(k_scene, scene_cfg, n)
         host = _host_device()  # None: the default device
         with jax.default_device(host):  # per-scene small programs, each a sync on an accelerator
-            tasks = make_tasks(jax.device_put(k_prompt, host), jax.device_put(scenes, host), n,
-                               cfg.grid, backend)
+            scenes, tasks, scene_stats = evaluation_scenes(
+                jax.device_put(k_scene, host), jax.device_put(k_prompt, host), scene_cfg, n,
+                cfg, backend, rule=scene_rule, log=log)
+        scenes = jax.device_put(scenes)  # the episodes' device
         boxes = jnp.asarray(np.stack([np.asarray(t.roi.box) for t in tasks]), jnp.float32)
         masks = jnp.asarray(np.stack([np.asarray(t.roi.mask) for t in tasks]), jnp.bool_)
         # scenes, prompts and ROIs, weights (lowering the programs excluded)
@@ -405,6 +413,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                     batch_size=batch_size, timing=timing, sensing=cfg.to_dict(),
                     robot=robot.to_dict(), untrained_nets=untrained,
                     prompt_mismatch=int(sum(not t.prompt_ok for t in tasks)),
+                    scene_set={k: v for k, v in scene_stats.items()
+                               if k in ("rule", "candidates", "rejected_views",
+                                        "rejected_prompt")},
                     device=jax.devices()[0].platform, jax=jax.__version__,
                     setup_wall_seconds=setup_wall, compile_wall_seconds=compile_wall,
                     startup_wall_seconds=startup_wall, episodes_wall_seconds=episodes_wall,

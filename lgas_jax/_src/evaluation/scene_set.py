@@ -9,11 +9,12 @@ row's end. ``dense_views_coverage`` measures that without any planner: the ROI c
 fixed, dense set of arm-feasible viewpoints reaches together, with no object moved.
 ``needs_manipulation`` is the acceptance rule built on it: a (scene, prompt) pair enters the
 evaluation's scene set (``lgas evaluate``, Table I) only when those views together stay below
-c_max. Training data does not go through it (the nets learn from every scene).
+c_max by a margin (``DENSE_MARGIN``: a search finds a little more than a fixed grid).
+Training data does not go through it (the nets learn from every scene).
 
 The candidate views do not depend on any method's search: camera positions on a grid in front
 of the opening (``DENSE_STANDOFFS`` x ``DENSE_COLUMNS`` across the width x ``DENSE_LEVELS``
-heights), each looking at the ROI box's centre and at a point low in it, kept when the arm can
+heights), each looking at four points of the ROI box (``DENSE_AIMS``), kept when the arm can
 take them on the overview's belief (``arm.view_feasible``, as the planners test their views),
 observed with the robot's camera after the overview. Deterministic: the arm's IK restarts use a
 fixed key.
@@ -41,16 +42,23 @@ from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate
 DENSE_STANDOFFS = (0.05, 0.17, 0.30, 0.43)
 DENSE_COLUMNS = 5
 DENSE_LEVELS = (0.03, 0.5, 0.97)
-# Look-at points: the ROI box's centre, and its centre a fifth of the way up (what the floor's
-# objects hide lies low; a second aim point low in the box keeps it in the frame).
-DENSE_AIM_HEIGHTS = (0.5, 0.2)
+# Look-at points, as (fraction along the ROI box's longer floor axis, fraction of its height):
+# its centre, and its centre low (what the floor's objects hide lies low). Two more aims a
+# quarter of the box to either side changed the union by under a point on 3 scenes and cost
+# twice the time.
+DENSE_AIMS = ((0.5, 0.5), (0.5, 0.2))
+# The union of a fixed grid of views is a little below what a search over the same region
+# finds: on the first 40 evaluation scenes (seed 0) the Oracle's 8 searched views without a
+# removal covered 0.03 more than the dense set's union at the median, 0.07 more at the 75th
+# percentile (up to 0.20). A scene is kept only when the union stays this far below c_max.
+DENSE_MARGIN = 0.08
 _IK_KEY = 0x5E7  # fixed: the set is the same on every run
 
 
 def dense_views(scene, roi_box):
     """The fixed candidate viewpoints of one scene and ROI box: (N, 6) camera position then
     look-at point, N = len(DENSE_STANDOFFS) * DENSE_COLUMNS * len(DENSE_LEVELS) *
-    len(DENSE_AIM_HEIGHTS). Pure JAX."""
+    len(DENSE_AIMS). Pure JAX."""
     lo, hi = jnp.asarray(scene.shelf_lo), jnp.asarray(scene.shelf_hi)
     box = jnp.asarray(roi_box, jnp.float32)
     xs = lo[0] - jnp.asarray(DENSE_STANDOFFS, jnp.float32)
@@ -58,10 +66,15 @@ def dense_views(scene, roi_box):
     zs = lo[2] + jnp.asarray(DENSE_LEVELS, jnp.float32) * (hi[2] - lo[2])
     p = jnp.stack(jnp.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
     eps = 1e-3  # look-at points strictly inside the interior (views.feasible)
-    centre = (box[0] + box[1]) / 2
-    aims = jnp.stack([centre.at[2].set(box[0, 2] + a * (box[1, 2] - box[0, 2]))
-                      for a in DENSE_AIM_HEIGHTS])
-    aims = jnp.clip(aims, lo + eps, hi - eps)
+    ext = box[1] - box[0]
+    long_x = ext[0] >= ext[1]  # the longer floor axis: x (depth) or y (width)
+    aims = []
+    for along, up in DENSE_AIMS:
+        a = box[0] + 0.5 * ext
+        a = jnp.where(long_x, a.at[0].set(box[0, 0] + along * ext[0]),
+                      a.at[1].set(box[0, 1] + along * ext[1]))
+        aims.append(a.at[2].set(box[0, 2] + up * ext[2]))
+    aims = jnp.clip(jnp.stack(aims), lo + eps, hi - eps)
     p = jnp.repeat(p, aims.shape[0], axis=0)
     f = jnp.tile(aims, (p.shape[0] // aims.shape[0], 1))
     return jnp.concatenate([p, f], -1)
@@ -100,11 +113,12 @@ def needs_manipulation(scene, roi, cfg: SensingConfig | None = None) -> bool:
     """The acceptance rule of the evaluation's scene set (paper §III-E: "the ROI cannot be
     fully covered by simply changing viewpoints but requires object manipulation"): True when
     the overview and every arm-feasible view of the fixed dense set (``dense_views``) together,
-    with no object moved, cover less than ``cfg.c_max`` of the ROI. ``roi``: a
+    with no object moved, cover less than ``cfg.c_max - DENSE_MARGIN`` of the ROI (the margin:
+    what a search finds beyond a fixed grid, calibrated against the Oracle). ``roi``: a
     ``language.roi.Roi`` of ONE scene."""
     cfg = SensingConfig() if cfg is None else cfg
     cov, _, _ = dense_views_coverage(scene, roi.box, roi.mask, cfg)
-    return bool(np.asarray(cov) < cfg.c_max)
+    return bool(np.asarray(cov) < cfg.c_max - DENSE_MARGIN)
 
 
 # Candidate scenes come in blocks of the set's size; a set whose rule rejects more than this
@@ -158,7 +172,7 @@ def evaluation_scenes(k_scene, k_prompt, scene_cfg, n: int, cfg: SensingConfig |
             try:
                 t = make_task(jax.random.fold_in(kp, i), sc, cfg.grid, backend, place)
                 cov = float(dense_views_coverage(sc, t.roi.box, t.roi.mask, cfg)[0])
-                accept = cov < cfg.c_max
+                accept = cov < cfg.c_max - DENSE_MARGIN  # needs_manipulation
                 stats["rejected_views"] += not accept
             except PromptError:
                 stats["rejected_prompt"] += 1

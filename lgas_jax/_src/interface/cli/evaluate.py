@@ -58,6 +58,9 @@ def add_args(p) -> None:
                         "shelf_or_staging); the board only (shelf: an object with no spot "
                         "stays); or always the side table (staging)")
     options.add_manipulation(p)
+    p.add_argument("--all-scenes", action="store_true",
+                   help="every sampled scene (default: the paper's scene set, scenes whose ROI "
+                        "views alone cannot cover: evaluation/scene_set.py)")
     p.add_argument("--compile-workers", type=int, default=None,
                    help="threads compiling the methods' programs at the start (default: one "
                         "per program up to the CPU count; 1 = one after the other)")
@@ -152,6 +155,7 @@ def cmd_evaluate(args, command: str | None = None) -> int:
         allow_untrained=args.allow_untrained, progress=not args.no_progress,
         robot=options.robot_from_args(args),
         devices=args.devices, compile_workers=args.compile_workers,
+        scene_rule=not getattr(args, "all_scenes", False),
         robot_workers=getattr(args, "robot_workers", None),
         xla_options=xla_options_from_args(getattr(args, "xla_option", [])))
     print(report.markdown_table(res))

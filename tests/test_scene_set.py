@@ -52,7 +52,9 @@ def test_needs_manipulation_tells_a_walled_roi_from_an_open_one():
         cov, best, n_ok = (float(x) for x in scene_set.dense_views_coverage(sc, box, mask, cfg))
         assert 0.0 <= best <= cov <= 1.0 and n_ok > 0
         verdict[wall] = cov
-    assert verdict[False] >= cfg.c_max > verdict[True], verdict
+    # open: the views alone cover it, the rule rejects it; walled: kept
+    assert verdict[False] >= cfg.c_max, verdict
+    assert verdict[True] < cfg.c_max - scene_set.DENSE_MARGIN, verdict
 
 
 @pytest.mark.slow  # dense views on ~12 candidate scenes

@@ -19,11 +19,12 @@ sys.path.insert(0, os.path.join(ROOT, "bench"))
 
 from views_alone import measure  # noqa: E402
 
-# The target: views alone reach c_max on at most 5% of the evaluation's scenes.
+# The target: views alone reach c_max on at most 5% of the evaluation's scenes (measured: 1 of
+# 200, bench/results/views_alone.json; the previous generator 57 of 200, the first 141).
 TARGET = 0.05
-# Without the acceptance rule (the scenes as sampled): bench/results/views_alone.json gives the
-# measured rate; this bound (about 2 standard errors over it) keeps it from rising unnoticed.
-WITHOUT_RULE_BOUND = 0.12
+# Without the acceptance rule (the scenes as sampled): 13 of 200; this bound (about 2 standard
+# errors over it) keeps the generator's own rate from rising unnoticed.
+WITHOUT_RULE_BOUND = 0.10
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,7 @@ def test_views_alone_rate_without_the_rule_stays_low(views_alone):
     assert rate <= WITHOUT_RULE_BOUND, rate
 
 
-@pytest.mark.slow  # 40 + 40 episodes: minutes on 2 CPU cores
+@pytest.mark.slow  # 40 + 40 episodes and the rule on ~43 scenes: minutes on 2 CPU cores
 def test_ideal_manipulation_still_succeeds():
-    out = measure(40, seed=0, ideal=40, log=False)
+    out = measure(40, seed=0, ideal=40, log=False)  # 59 of 60 in the committed run
     assert out["ideal_success_rate"] >= 0.9, out["ideal_success_rate"]

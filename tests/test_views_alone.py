@@ -46,5 +46,5 @@ def test_views_alone_rate_without_the_rule_stays_low(views_alone):
 
 @pytest.mark.slow  # 40 + 40 episodes and the rule on ~43 scenes: minutes on 2 CPU cores
 def test_ideal_manipulation_still_succeeds():
-    out = measure(40, seed=0, ideal=40, log=False)  # 59 of 60 in the committed run
+    out = measure(40, seed=0, ideal=40, log=False)  # 98 of 100 in the committed run
     assert out["ideal_success_rate"] >= 0.9, out["ideal_success_rate"]

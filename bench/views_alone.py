@@ -10,7 +10,12 @@ success of a method (default ours) with ideal manipulation on the same scenes, s
 views-alone rate is not bought with an unobservable ROI.
 
     python bench/views_alone.py --n-scenes 40 --out /tmp/va.json
-    python bench/views_alone.py --n-scenes 200 --ideal 60 --out bench/results/views_alone.json
+    python bench/views_alone.py --n-scenes 200 --ideal 100 --out bench/results/views_alone.json
+
+By default the scenes are the evaluation's set (``evaluation.scene_set.evaluation_scenes``:
+scenes that the acceptance rule ``needs_manipulation`` rejects are replaced), and the rate on
+the sampled scenes without the rule is reported beside it (``without_rule``); ``--no-rule``
+measures the sampled scenes only.
 
 Prints one line per scene and writes JSON (rates, quartiles, per-scene rows, the machine).
 The generator measured is the default ``SceneConfig`` (``--scene FIELD=VALUE`` changes a

@@ -43,7 +43,7 @@ from lgas_jax._src.arm.kinematics import forward_unchecked  # noqa: E402
 from lgas_jax._src.models.checkpoint import load_scorenet  # noqa: E402
 from lgas_jax._src.planning.config import SensingConfig  # noqa: E402
 from lgas_jax._src.planning.episode import plan_viewpoint  # noqa: E402
-from lgas_jax._src.planning.scorers import Scorer  # noqa: E402
+from lgas_jax._src.planning.scorers import SCORE_FUNCTIONS, Scorer  # noqa: E402
 from lgas_jax._src.scene import arm_model as am  # noqa: E402
 from lgas_jax._src.scene.scene import make_scene  # noqa: E402
 
@@ -155,7 +155,7 @@ def decision_inputs():
     roi = lg.roi_for(scene, slot, direction, base.grid)
     state = lg.init_grid(scene, base.grid)
     _, state = lg.observe(scene, state, lg.initial_viewpoint(scene, base.views), base.cam)
-    return Scorer(kind="roi", net=net), variables, scene, base, roi, state, jax.random.PRNGKey(1)
+    return Scorer(fn=SCORE_FUNCTIONS["roi"], net=net), variables, scene, base, roi, state, jax.random.PRNGKey(1)
 
 
 def decision(repeats, fallback_scenes=8):

@@ -29,7 +29,8 @@ from common import block, parser, timeit, write  # noqa: E402
 import lgas_jax as lg  # noqa: E402
 from lgas_jax._src.models.checkpoint import load_scorenet  # noqa: E402
 from lgas_jax._src.models.predict import predict_coverage, viewpoint_scorer  # noqa: E402
-from lgas_jax._src.planning.scorers import Scorer  # noqa: E402
+from lgas_jax._src.planning import methods as methods_lib  # noqa: E402
+from lgas_jax._src.planning.scorers import SCORE_FUNCTIONS, Scorer  # noqa: E402
 from lgas_jax._src.planning.config import SensingConfig  # noqa: E402
 from lgas_jax._src.planning.episode import plan_viewpoint  # noqa: E402
 from lgas_jax._src.planning.methods import untrained_scorenet  # noqa: E402
@@ -54,7 +55,7 @@ def main():
         net, variables = untrained_scorenet("roi", cfg.grid.shape, cfg.grid.voxel)
     else:
         net, variables = load_scorenet("roi")
-    scorer = Scorer(kind="roi", net=net)
+    scorer = Scorer(fn=SCORE_FUNCTIONS["roi"], net=net)
 
     scene = lg.default_scene()
     text, slot, direction = lg.make_prompt(jax.random.PRNGKey(0), scene, grid=cfg.grid)
@@ -101,15 +102,15 @@ def main():
     batched = timeit(lambda: block(decide_b(keys, scenes, states, masks, variables)),
                      max(3, args.repeats // 2))
 
-    # the bfloat16 trunk (SensingConfig.trunk_dtype): same decisions and scenes, same keys
-    cfg16 = cfg.replace(trunk_dtype="bfloat16")
-    decide16 = jax.jit(functools.partial(plan_viewpoint, scorer=scorer, cfg=cfg16))
+    # the bfloat16 trunk (MethodConfig.trunk_dtype): same decisions and scenes, same keys
+    scorer16 = scorer.replace(config=scorer.config.replace(trunk_dtype="bfloat16"))
+    decide16 = jax.jit(functools.partial(plan_viewpoint, scorer=scorer16, cfg=cfg))
     decision16 = timeit(lambda: block(decide16(key, scene, state, roi.mask, variables)),
                         args.repeats)
     trunk16 = timeit(lambda: block(viewpoint_scorer(net, variables, state, roi.mask,
                                                     trunk_dtype="bfloat16").args[2]),
                      args.repeats)
-    decide16_b = jax.jit(jax.vmap(functools.partial(plan_viewpoint, scorer=scorer, cfg=cfg16),
+    decide16_b = jax.jit(jax.vmap(functools.partial(plan_viewpoint, scorer=scorer16, cfg=cfg),
                                   in_axes=(0, 0, 0, 0, None)))
     batched16 = timeit(lambda: block(decide16_b(keys, scenes, states, masks, variables)),
                        max(3, args.repeats // 2))
@@ -132,9 +133,10 @@ def main():
             net, variables, states.labels, masks, v16, origin=states.origin))])
 
     others = {}
-    for kind in ("ig", "oracle"):
-        f = jax.jit(functools.partial(plan_viewpoint, scorer=Scorer(kind=kind), cfg=cfg))
-        others[kind] = dict(candidates=cfg.cheap_mpc.budget, **timeit(
+    for kind, name in (("ig", "IG"), ("oracle", "Oracle")):
+        own, _ = methods_lib.resolve_scorer(methods_lib.get_method(name), None, cfg.grid)
+        f = jax.jit(functools.partial(plan_viewpoint, scorer=own, cfg=cfg))
+        others[kind] = dict(candidates=own.mpc(cfg).budget, **timeit(
             lambda f=f: block(f(key, scene, state, roi.mask, {})), max(3, args.repeats // 2)))
 
     result = dict(

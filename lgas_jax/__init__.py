@@ -41,7 +41,10 @@ from lgas_jax._src.runtime.fileio import DiskFullError, FolderBusyError
 from lgas_jax._src.models.checkpoint import load_checkpoint, load_scorenet
 from lgas_jax._src.runtime.distributed import make_mesh
 from lgas_jax._src.models.nets import NetConfig, ROIScoreNet, ScoreNet
-from lgas_jax._src.planning.methods import METHODS
+from lgas_jax._src.planning.config import MethodConfig
+from lgas_jax._src.planning.methods import METHODS, Method
+from lgas_jax._src.planning.methods import load as load_method
+from lgas_jax._src.planning.methods import register as register_method
 from lgas_jax._src.evaluation.result import EpisodeResult
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.arm.placement import PlacementConfig, find_placement

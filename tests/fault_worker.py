@@ -58,9 +58,15 @@ def small_sensing_config():
     return SensingConfig(
         c_max=0.95, max_views=3, max_removals_per_view=3, min_block_score=0.25,
         grid=lg.GridConfig(voxel=0.04), cam=lg.CameraConfig(width=40, height=24),
-        mpc=lg.MPCConfig(num_uniform=64, iterations=2, num_samples=32, num_elites=16),
-        cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8),
-        ig_cam=lg.CameraConfig(width=16, height=9), oracle_cam=lg.CameraConfig(width=24, height=14))
+        mpc=lg.MPCConfig(num_uniform=64, iterations=2, num_samples=32, num_elites=16))
+
+
+def small_random():
+    """test_pipeline.py's Random: its own small GMM-MPC budget."""
+    import lgas_jax as lg
+
+    return lg.load_method("Random", dict(mpc=lg.MPCConfig(num_uniform=32, iterations=1,
+                                                           num_samples=16, num_elites=8)))
 
 
 def evaluate(out: str) -> None:
@@ -71,7 +77,7 @@ def evaluate(out: str) -> None:
 
     cfg = small_sensing_config()
     print("WORK", flush=True)
-    evaluate_into(out, jax.random.PRNGKey(5), EVAL_SCENES, ["Random"], cfg=cfg, batch_size=1,
+    evaluate_into(out, jax.random.PRNGKey(5), EVAL_SCENES, [small_random()], cfg=cfg, batch_size=1,
                   progress=False, log=_log, command="fault_worker evaluate",
                   robot=RobotTimeModel(plan_motions=False))  # the episodes, not the planner
 

@@ -216,13 +216,13 @@ def test_episode_removes_only_graspable_objects():
 
     grid = lg.GridConfig(voxel=0.04)
     cfg = SensingConfig(c_max=0.99, max_views=2, max_removals_per_view=2, min_block_score=0.25,
-                        grid=grid, cam=lg.CameraConfig(width=40, height=24),
-                        cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16,
-                                               num_elites=8),
-                        ig_cam=lg.CameraConfig(width=16, height=9))
+                        grid=grid, cam=lg.CameraConfig(width=40, height=24))
+    ig = lg.load_method("IG", dict(mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16,
+                                                    num_elites=8),
+                                   score_cam=lg.CameraConfig(width=16, height=9)))
     scene = default_scene()
     key = jax.random.PRNGKey(4)
-    res = run_episode(key, scene, "show me behind the blue cereal box", "IG", cfg=cfg, images=False)
+    res = run_episode(key, scene, "show me behind the blue cereal box", ig, cfg=cfg, images=False)
     rec = res.record
     grasps = jax.jit(grasp_candidates)(jax.random.fold_in(key, 0x67726173), scene)
     removed = 0

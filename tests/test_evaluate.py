@@ -19,7 +19,9 @@ from lgas_jax._src.evaluation.evaluate import default_batch_size, evaluate, regi
 from lgas_jax._src.interface.cli.evaluate import add_args, cmd_evaluate, config_from_args
 from lgas_jax._src.planning.methods import PAPER_TABLE
 
-from test_pipeline import CFG, TINY  # noqa: E402  (tests/ is on sys.path under pytest)
+from test_pipeline import CFG, TINY, small  # noqa: E402  (tests/ is on sys.path under pytest)
+
+RANDOM = small("Random")
 
 from lgas_jax._src.evaluation.robot_time import RobotTimeModel  # noqa: E402
 
@@ -38,7 +40,7 @@ def nets():
 @pytest.fixture(scope="module")
 def result(nets):
     # 3 scenes in chunks of 2: the last chunk is padded (one compile per method)
-    return evaluate(jax.random.PRNGKey(11), 3, ["ours", "Random"], cfg=CFG, nets=nets,
+    return evaluate(jax.random.PRNGKey(11), 3, ["ours", RANDOM], cfg=CFG, nets=nets,
                     batch_size=2, progress=False, robot=FAST_ROBOT)
 
 
@@ -95,7 +97,7 @@ def test_rows_and_episodes(result):
 
 @pytest.mark.slow  # compiles the one-episode program too
 def test_same_key_same_table_and_episode_timing_agrees(result, nets):
-    again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
                      progress=False, timing="episode", robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     first = [strip(e) for e in result.episodes if e["method"] == "Random"]
@@ -106,7 +108,7 @@ def test_same_key_same_table_and_episode_timing_agrees(result, nets):
 def test_default_batch_and_threaded_compile_agree(result, nets):
     # the backend's default chunk (1 scene on a CPU: padded chunks of 2 before) and programs
     # compiled in two threads give the same episodes as the fixture's chunks of 2
-    again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, progress=False,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, progress=False,
                      compile_workers=2, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
@@ -114,7 +116,7 @@ def test_default_batch_and_threaded_compile_agree(result, nets):
     assert again.settings["batch_size"] == min(3, default_batch_size())
     assert all(again.settings[f"{k}_wall_seconds"] > 0 for k in ("setup", "compile", "episodes"))
     with pytest.raises(ValueError, match="compile_workers"):
-        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, compile_workers=0,
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, compile_workers=0,
                  progress=False)
 
 
@@ -124,7 +126,7 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
     from lgas_jax._src.evaluation import evaluate as ev
 
     monkeypatch.setattr(ev, "_host_device", lambda: jax.devices("cpu")[0])
-    again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
                      progress=False, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
@@ -134,7 +136,7 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
 def test_robot_time_in_worker_processes_as_in_this_process(result, nets):
     # planned motions (RRT-Connect, seeded per motion) give the same robot time in a spawned
     # worker as here, and the rows keep their order
-    runs = [evaluate(jax.random.PRNGKey(11), 2, ["Random"], cfg=CFG, nets=nets, batch_size=2,
+    runs = [evaluate(jax.random.PRNGKey(11), 2, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
                      progress=False, robot_workers=w) for w in (0, 1)]  # the fixture's program
     timed = ("planning_s", "total_s")
     strip = lambda e: {k: v for k, v in e.items() if k not in timed}  # noqa: E731
@@ -143,7 +145,7 @@ def test_robot_time_in_worker_processes_as_in_this_process(result, nets):
     assert all(e["robot_s"] > 0 for e in runs[1].episodes)
     assert [r.settings["robot_workers"] for r in runs] == [0, 1]
     with pytest.raises(ValueError, match="robot-time workers"):
-        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, robot_workers=-1,
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, robot_workers=-1,
                  progress=False)
 
 
@@ -170,7 +172,7 @@ def test_xla_options_compile_their_own_program(result, nets):
     # an option that does not apply on this backend (GPU autotuning) gives the same episodes;
     # the program is compiled anew (options are part of the executable cache key) and recorded
     opts = {"xla_gpu_autotune_level": "0"}
-    again = evaluate(jax.random.PRNGKey(11), 3, ["Random"], cfg=CFG, nets=nets, batch_size=2,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
                      progress=False, xla_options=opts, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
@@ -182,7 +184,7 @@ def test_xla_options_compile_their_own_program(result, nets):
 def test_unknown_xla_option_fails_before_the_episodes(result):
     assert result.settings["xla_options"] == {}
     with pytest.raises(ValueError, match="xla_no_such_option"):
-        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, progress=False,
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, progress=False,
                  xla_options={"xla_no_such_option": "1"})
 
 
@@ -239,7 +241,7 @@ def test_bad_arguments(nets):
     with pytest.raises(ValueError, match="n_scenes"):
         evaluate(jax.random.PRNGKey(0), 0, cfg=CFG, progress=False)
     with pytest.raises(ValueError, match="timing"):
-        evaluate(jax.random.PRNGKey(0), 1, ["Random"], cfg=CFG, timing="fast", progress=False)
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, timing="fast", progress=False)
     with pytest.raises(ValueError, match="twice"):
         evaluate(jax.random.PRNGKey(0), 1, ["ours", "RS-VB"], cfg=CFG, progress=False)
 
@@ -288,18 +290,21 @@ def test_precompile_lowers_longest_compile_first(monkeypatch):
         def compile(self, compiler_options=None):
             return f"exe-{self.kind}"
 
-    def lower(batched, scorer, cfg, args, mesh):
-        lowered.append(scorer.kind)
-        return Lowered(scorer.kind)
+    def lower(batched, scorers, cfg, args, mesh):
+        name = "/".join(s.kind for s in scorers)
+        lowered.append(name)
+        return Lowered(name)
 
     monkeypatch.setattr(runner, "_lower", lower)
     monkeypatch.setattr(runner, "_COMPILED", {})
-    kinds = ["random", "roi", "scene", "roi", "ig", "oracle"]
-    jobs = [(True, fake(k), None, (np.zeros(2),), None) for k in kinds]
+    # tables of planners: the one with the most branches compiles longest
+    tables = [("random",), ("roi", "scene", "ig"), ("scene",), ("roi", "scene", "ig"),
+              ("ig", "oracle")]
+    jobs = [(True, tuple(fake(k) for k in t), None, (np.zeros(2),), None) for t in tables]
     seconds = runner.start_precompile(jobs, workers=2)()
-    assert lowered == ["oracle", "roi", "random", "ig", "scene"]
+    assert lowered == ["roi/scene/ig", "ig/oracle", "random", "scene"]
     assert seconds[3] == 0.0 and all(s > 0 for i, s in enumerate(seconds) if i != 3)
-    assert sorted(runner._COMPILED.values()) == sorted(f"exe-{k}" for k in set(kinds))
+    assert sorted(runner._COMPILED.values()) == sorted(f"exe-{'/'.join(t)}" for t in set(tables))
 
 
 def test_precompile_progress_names_programs(monkeypatch):
@@ -332,16 +337,16 @@ def test_precompile_progress_names_programs(monkeypatch):
         def set_postfix_str(self, text):
             self.postfixes.append(text)
 
-    monkeypatch.setattr(runner, "_lower", lambda b, scorer, c, a, m: Lowered(scorer.kind))
+    monkeypatch.setattr(runner, "_lower", lambda b, scorers, c, a, m: Lowered(scorers[0].kind))
     monkeypatch.setattr(runner, "_COMPILED", {})
     kinds = ["roi", "scene", "roi", "ig"]
-    jobs = [(True, fake(k), None, (np.zeros(2),), None) for k in kinds]
+    jobs = [(True, (fake(k),), None, (np.zeros(2),), None) for k in kinds]
     assert runner.precompile_count(jobs) == 3
     bar = Bar()
     wait = runner.start_precompile(jobs, workers=3, labels=["ours", "S-VB", "RS-RB", "IG"],
                                    bar=bar)
-    assert bar.postfixes[0] == "tracing ours/RS-RB"  # longest compile first, shared by two
-    assert bar.postfixes[-1] == "compiling ours/RS-RB, IG, S-VB" and bar.n == 0
+    assert bar.postfixes[0] == "tracing ours/RS-RB"  # the first program, shared by two
+    assert bar.postfixes[-1] == "compiling ours/RS-RB, S-VB, IG" and bar.n == 0
     gate.set()
     for _ in range(100):  # counted as each compile ends, before anyone waits for it
         if bar.n == 3:

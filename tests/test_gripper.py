@@ -137,16 +137,16 @@ def test_seeded_episodes_count_refusals_and_place_every_removal(name):
     grid = lg.GridConfig(voxel=0.04)
     cfg = SensingConfig(c_max=0.95, max_views=2, max_removals_per_view=3, min_block_score=0.25,
                         grid=grid, cam=lg.CameraConfig(width=40, height=24),
-                        cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16,
-                                               num_elites=8),
                         arm=ArmConfig(gripper=gripper(name)))
+    rand = lg.load_method("Random", dict(mpc=lg.MPCConfig(num_uniform=32, iterations=1,
+                                                           num_samples=16, num_elites=8)))
     scenes = lg.sample_scenes(jax.random.PRNGKey(11), lg.SceneConfig(), n=3)
     moved = placed = 0
     for i in range(3):
         sc = scenes[i]
         text, slot, direction = lg.make_prompt(jax.random.PRNGKey(i), sc, grid=grid)
         res = lg.run_episode(jax.random.PRNGKey(i), sc, lg.roi_for(sc, slot, direction, grid),
-                             "Random", cfg=cfg, images=False,
+                             rand, cfg=cfg, images=False,
                              robot=RobotTimeModel(plan_motions=False))
         assert set(res.refusals) == set(REFUSAL_REASONS)
         grasp_reasons = sum(res.refusals[r] for r in REFUSAL_REASONS if r != "no_place")

@@ -20,8 +20,9 @@ FAST_ROBOT = RobotTimeModel(plan_motions=False)
 GRID = lg.GridConfig(voxel=0.04)
 CFG = SensingConfig(
     c_max=0.95, max_views=2, max_removals_per_view=2, min_block_score=0.25, grid=GRID,
-    cam=lg.CameraConfig(width=40, height=24),
-    cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8))
+    cam=lg.CameraConfig(width=40, height=24))
+RANDOM = lg.load_method("Random", dict(mpc=lg.MPCConfig(num_uniform=32, iterations=1,
+                                                         num_samples=16, num_elites=8)))
 
 
 def test_manipulation_is_validated_and_recorded():
@@ -56,8 +57,8 @@ def test_ideal_takes_every_selected_object():
     scene = lg.sample_scenes(jax.random.PRNGKey(3), n=1)[0]
     text, _, _ = lg.make_prompt(jax.random.PRNGKey(4), scene, grid=GRID)
     key = jax.random.PRNGKey(9)
-    ideal = run_episode(key, scene, text, "Random", cfg=cfg, images=False, robot=FAST_ROBOT)
-    ref = run_episode(key, scene, text, "Random", cfg=CFG.replace(arm=lg.ArmConfig(grasp=None, relocation="staging")),
+    ideal = run_episode(key, scene, text, RANDOM, cfg=cfg, images=False, robot=FAST_ROBOT)
+    ref = run_episode(key, scene, text, RANDOM, cfg=CFG.replace(arm=lg.ArmConfig(grasp=None, relocation="staging")),
                       images=False, robot=FAST_ROBOT)
     for a, b in zip(jax.tree_util.tree_leaves(ideal.record), jax.tree_util.tree_leaves(ref.record)):
         np.testing.assert_array_equal(a, b)

@@ -15,7 +15,8 @@ from lgas_jax._src.scene.catalog import BOX, CYLINDER, SPHERE
 from lgas_jax._src.models.nets import NetConfig, init_variables, make_net
 from lgas_jax._src.planning.methods import METHODS, get_method
 from lgas_jax._src.planning.removal import POLICIES
-from lgas_jax._src.planning.scorers import Scorer, ig_gain
+from lgas_jax._src.planning.episode import MethodIndex
+from lgas_jax._src.planning.scorers import SCORE_FUNCTIONS, Scorer, ig_gain
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.evaluation.runner import compiled_episode, episode_args
@@ -33,9 +34,21 @@ CFG = SensingConfig(
     c_max=0.95, max_views=3, max_removals_per_view=3, min_block_score=0.25, grid=GRID,
     cam=lg.CameraConfig(width=40, height=24),
     mpc=lg.MPCConfig(num_uniform=64, iterations=2, num_samples=32, num_elites=16),
-    cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8),
-    ig_cam=lg.CameraConfig(width=16, height=9), oracle_cam=lg.CameraConfig(width=24, height=14),
     arm=lg.ArmConfig(grasp=None))  # the sensing loop on its own; tests/test_arm_grasp.py runs it with the arm
+# the budget and scoring cameras of the methods that bring their own (IG, Oracle, Random)
+SMALL_MPC = lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8)
+SMALL_CAM = {"IG": lg.CameraConfig(width=16, height=9),
+             "Oracle": lg.CameraConfig(width=24, height=14)}
+
+
+def small(name):
+    """The registry entry of ``name`` with this file's small settings where it has its own."""
+    m = get_method(name)
+    if m.default_config.mpc is None:
+        return m
+    return lg.load_method(m, dict(mpc=SMALL_MPC, **(
+        {"score_cam": SMALL_CAM[m.name]} if m.name in SMALL_CAM else {})))
+
 TINY = NetConfig(grid_shape=GRID.shape, voxel=GRID.voxel, channels=(4,), latent_channels=2,
                  latent=16, pose_hidden=(16,), head_hidden=(16,))
 
@@ -65,7 +78,8 @@ def episodes(tasks, nets):
     """Every registry method on every task through run_episode (the public path)."""
     out = {}
     for name in METHODS:
-        out[name] = [run_episode(jax.random.PRNGKey(7 + i), sc, text, name, cfg=CFG, nets=nets,
+        out[name] = [run_episode(jax.random.PRNGKey(7 + i), sc, text, small(name), cfg=CFG,
+                                 nets=nets,
                                  images=(i == 0), robot=FAST_ROBOT)
                      for i, (sc, text, _, _) in enumerate(tasks)]
     return out
@@ -91,9 +105,13 @@ def test_registry_and_bad_inputs(tasks, nets):
         run_episode(jax.random.PRNGKey(0), sc, text, cfg=CFG.replace(grid=lg.GridConfig()),
                     nets=nets)
     for bad in (dict(c_max=0.0), dict(max_views=0), dict(max_removals_per_view=-1),
-                dict(min_block_score=float("nan")), dict(ig_step=3.0), dict(cam="320x180")):
+                dict(min_block_score=float("nan")), dict(cam="320x180")):
         with pytest.raises(ValueError, match="SensingConfig"):
             SensingConfig(**bad)
+    with pytest.raises(ValueError, match="MethodConfig.*ig_step"):
+        lg.MethodConfig(ig_step=3.0)
+    with pytest.raises(ValueError, match="unknown settings.*'nope'"):
+        lg.load_method("IG", dict(nope=1))
 
 
 def _seg(scene, view):
@@ -191,7 +209,8 @@ def test_rule_off_repeats_futile_removals(tasks, nets, episodes):
     repeats = 0
     for name in ("ours", "S-VB"):
         for i, (sc, text, _, _) in enumerate(tasks):
-            res = run_episode(jax.random.PRNGKey(7 + i), sc, text, name, cfg=off, nets=nets,
+            res = run_episode(jax.random.PRNGKey(7 + i), sc, text, small(name), cfg=off,
+                              nets=nets,
                               images=False, robot=FAST_ROBOT)
             repeats += len(_futile_repeats(res, CFG))
             assert res.distinct_objects_moved <= res.objects_moved
@@ -225,7 +244,7 @@ def test_images_and_record_agree(tasks, episodes):
 def test_same_key_same_episode(tasks, nets, episodes):
     sc, text, _, _ = tasks[1]
     for name in ("ours", "RS-RB", "IG"):
-        again = run_episode(jax.random.PRNGKey(8), sc, text, name, cfg=CFG, nets=nets,
+        again = run_episode(jax.random.PRNGKey(8), sc, text, small(name), cfg=CFG, nets=nets,
                             images=False, robot=FAST_ROBOT)
         first = episodes[name][1]
         assert again.compile_seconds == 0.0  # cached executable, compile reported apart
@@ -236,20 +255,21 @@ def test_same_key_same_episode(tasks, nets, episodes):
 
 @pytest.mark.parametrize("method", [pytest.param("Oracle", marks=pytest.mark.slow), "ours"])
 def test_vmap_over_scenes_equals_loop(tasks, nets, method):
-    m = get_method(method)
-    from lgas_jax._src.planning.methods import resolve_scorer
+    m = small(method)
+    from lgas_jax._src.planning.methods import method_table
 
-    scorer, variables = resolve_scorer(m, nets, GRID)
+    table = method_table([m], nets, GRID)
+    variables, index = table.variables, table.index[m.name]
     rois = [lg.roi_for(sc, slot, d, GRID) for sc, _, slot, d in tasks]
     keys = jax.random.split(jax.random.PRNGKey(3), len(tasks))
     stack = lambda xs: jax.tree_util.tree_map(lambda *a: jnp.stack(a), *xs)  # noqa: E731
     args = episode_args(keys, stack([t[0] for t in tasks]), jnp.stack([r.box for r in rois]),
-                        jnp.stack([r.mask for r in rois]), variables, m.policy)
-    exe, _ = compiled_episode(True, scorer, CFG, args)
+                        jnp.stack([r.mask for r in rois]), variables, index)
+    exe, _ = compiled_episode(True, table.scorers, CFG, args)
     batched = jax.device_get(exe(*args))
     for i, (sc, _, _, _) in enumerate(tasks):
-        one_args = episode_args(keys[i], sc, rois[i].box, rois[i].mask, variables, m.policy)
-        one = jax.device_get(compiled_episode(False, scorer, CFG, one_args)[0](*one_args))
+        one_args = episode_args(keys[i], sc, rois[i].box, rois[i].mask, variables, index)
+        one = jax.device_get(compiled_episode(False, table.scorers, CFG, one_args)[0](*one_args))
         for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(batched)):
             np.testing.assert_allclose(a, b[i], rtol=1e-5, atol=1e-6)
 
@@ -295,13 +315,15 @@ def test_vb_removal_beats_random_removal_on_a_blocker_scene():
     blocker has no observed-free spot on this board to be relocated to."""
     sc, anchor, blocker = _blocker_scene()
     roi = lg.roi_for(sc, anchor, "behind", GRID)
-    scorer = Scorer(kind="oracle")
+    scorer = Scorer(fn=SCORE_FUNCTIONS["oracle"],
+                    config=lg.MethodConfig(mpc=SMALL_MPC, score_cam=SMALL_CAM["Oracle"]))
     cfg = CFG.replace(arm=CFG.arm.replace(relocation="staging"))
     calls = []
 
     def run(policy, seed):
-        args = episode_args(jax.random.PRNGKey(seed), sc, roi.box, roi.mask, {}, policy)
-        exe, compile_s = compiled_episode(False, scorer, cfg, args)
+        args = episode_args(jax.random.PRNGKey(seed), sc, roi.box, roi.mask, ({},),
+                            MethodIndex(scorer=0, policy=policy))
+        exe, compile_s = compiled_episode(False, (scorer,), cfg, args)
         calls.append(compile_s)
         return jax.device_get(exe(*args))
 

@@ -41,8 +41,9 @@ SPARSE = lg.SceneConfig(num_objects=(6, 10), large_fraction=0.0)
 CAM = lg.CameraConfig(width=40, height=24)
 CFG = SensingConfig(
     c_max=0.95, max_views=2, max_removals_per_view=3, min_block_score=0.25, grid=GRID, cam=CAM,
-    cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16, num_elites=8),
     arm=lg.ArmConfig(relocation="shelf"))  # the board only: every removal here is a relocation on the board
+RANDOM = lg.load_method("Random", dict(mpc=lg.MPCConfig(num_uniform=32, iterations=1,
+                                                         num_samples=16, num_elites=8)))
 
 
 def _penetrations(scene, arm_q=None, skip=()):
@@ -230,7 +231,7 @@ def episodes():
     for i in range(5):
         sc = scenes[i]
         text, _, _ = lg.make_prompt(jax.random.PRNGKey(100 + i), sc, grid=GRID)
-        out.append((sc, text, run_episode(jax.random.PRNGKey(7 + i), sc, text, "Random", cfg=CFG,
+        out.append((sc, text, run_episode(jax.random.PRNGKey(7 + i), sc, text, RANDOM, cfg=CFG,
                                           images=False, robot=FAST_ROBOT)))
     return out
 
@@ -276,7 +277,7 @@ def test_relocated_objects_occlude_and_are_rendered(episodes):
 @pytest.mark.slow  # one episode compile: minutes on 2 shared cores
 def test_same_seed_same_episode(episodes):
     sc, text, res = episodes[0]
-    again = run_episode(jax.random.PRNGKey(7), sc, text, "Random", cfg=CFG,
+    again = run_episode(jax.random.PRNGKey(7), sc, text, RANDOM, cfg=CFG,
                         images=False, robot=FAST_ROBOT)
     for a, b in zip(jax.tree_util.tree_leaves(res.record), jax.tree_util.tree_leaves(again.record)):
         np.testing.assert_array_equal(a, b)
@@ -300,7 +301,7 @@ def test_full_shelf_objects_stay_and_the_episode_ends():
     assert bool(contained(sc, tol=1e-4))
     roi = roi_for(sc, 12, "behind", GRID)
     cfg = CFG.replace(arm=CFG.arm.replace(grasp=None))  # any visible object may be chosen: the search is what fails
-    res = run_episode(jax.random.PRNGKey(3), sc, roi, "Random", cfg=cfg,
+    res = run_episode(jax.random.PRNGKey(3), sc, roi, RANDOM, cfg=cfg,
                       images=False, robot=FAST_ROBOT)
     rec = res.record
     assert res.unique_viewpoints >= 1 and not res.success
@@ -310,7 +311,7 @@ def test_full_shelf_objects_stay_and_the_episode_ends():
     for s in range(len(res.removed)):
         np.testing.assert_array_equal(res.scene_at(s).obj_pos, sc.obj_pos)
     # the default, "shelf_or_staging": with no spot on the board, objects go to the side table
-    staged = run_episode(jax.random.PRNGKey(3), sc, roi, "Random",
+    staged = run_episode(jax.random.PRNGKey(3), sc, roi, RANDOM,
                          cfg=cfg.replace(arm=cfg.arm.replace(relocation="shelf_or_staging")),
                          images=False,
                          robot=FAST_ROBOT)

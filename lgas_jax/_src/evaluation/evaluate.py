@@ -138,22 +138,25 @@ def _vmapped(step, mesh) -> bool:
     return step > 1 or mesh is not None
 
 
-def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, policy, mesh):
-    """The core's arguments for the chunk of ``step`` scenes starting at ``a``."""
+def _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, method, mesh):
+    """The core's arguments for the chunk of ``step`` scenes starting at ``a`` (variables:
+    the run's table's; method: the MethodIndex)."""
     if _vmapped(step, mesh):  # pad the last chunk with its last scene: one compile
         idx = jnp.asarray(np.minimum(np.arange(a, a + step), n - 1))
         args = episode_args(keys[idx], _take(scenes, idx), boxes[idx], masks[idx], variables,
-                            policy)
+                            method)
     else:
-        args = episode_args(keys[a], _take(scenes, a), boxes[a], masks[a], variables, policy)
+        args = episode_args(keys[a], _take(scenes, a), boxes[a], masks[a], variables, method)
     return distributed.place(args, mesh, EPISODE_AXES) if mesh is not None else args
 
 
-def _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, mesh, workers,
+def _start_precompile(chosen, table, scenes, keys, boxes, masks, cfg, step, mesh, workers,
                       longest_first: bool = True, options: dict | None = None,
                       progress: bool = False):
-    """Start compiling every method's episode program (runner.start_precompile) -> ``wait()``,
-    which returns {method name: seconds}. nets_of: method name -> (Scorer, variables); scenes,
+    """Start compiling the episode program of the methods (runner.start_precompile; one for
+    all of them: they differ in data only) -> ``wait()``, which returns {method name: seconds}
+    (the program's seconds on the first method, 0.0 on the others). table: the run's
+    methods.MethodTable; scenes,
     boxes and masks may be abstract (ShapeDtypeStruct leaves) when mesh is None. progress: a
     bar counts the programs until ``wait()`` returns, with the elapsed time and what is being
     traced and compiled."""
@@ -163,17 +166,16 @@ def _start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, step, me
 
     n, jobs = len(keys), []
     for m in chosen:
-        scorer, variables = nets_of[m.name]
-
-        def chunk(keys, scenes, boxes, masks, variables=variables, policy=m.policy):
-            return _chunk_args(0, step, n, keys, scenes, boxes, masks, variables, policy, mesh)
+        def chunk(keys, scenes, boxes, masks, method=table.index[m.name]):
+            return _chunk_args(0, step, n, keys, scenes, boxes, masks, table.variables, method,
+                               mesh)
 
         args = chunk(keys, scenes, boxes, masks) if mesh is not None else jax.eval_shape(
             chunk, keys, scenes, boxes, masks)
-        jobs.append((_vmapped(step, mesh), scorer, cfg, args, mesh))
+        jobs.append((_vmapped(step, mesh), table.scorers, cfg, args, mesh))
     count = precompile_count(jobs, options)
-    bar = progress_bar(total=count, desc=f"compiling {count} episode programs of "
-                       f"{len(chosen)} methods", unit="program", enabled=progress and count > 0,
+    bar = progress_bar(total=count, desc=f"compiling {count} episode program"
+                       f"{'s' if count != 1 else ''} of {len(chosen)} methods", unit="program", enabled=progress and count > 0,
                        bar_format="{desc}: {n_fmt}/{total_fmt} ready [{elapsed}{postfix}]")
     tick = contextlib.ExitStack()
     tick.enter_context(ticking(bar))
@@ -220,8 +222,8 @@ class _Pending:
             finish([h.get() for h in handles])
 
 
-def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cfg, step, pool,
-                pending, bar, mesh=None, options=None, done=None, record=None):
+def _run_method(method, table, scenes, tasks, keys, boxes, masks, cfg, step, pool, pending,
+                bar, mesh=None, options=None, done=None, record=None):
     """Every episode of ``method``: one list of rows per chunk, in order. Chunks in ``done``
     ({start: rows}, from the journal) are not run again; a newly run chunk's list fills once
     ``pending`` has its robot time from ``pool``, and then goes to ``record(start, rows)``."""
@@ -236,9 +238,9 @@ def _run_method(method, scorer, variables, scenes, tasks, keys, boxes, masks, cf
             continue
         if v0s is None:
             v0s = np.asarray(jax.vmap(lambda s: initial_viewpoint(s, cfg.views))(scenes))
-        args = _chunk_args(a, step, n, keys, scenes, boxes, masks, variables, method.policy,
-                           mesh)
-        exe, cs = compiled_episode(vmapped, scorer, cfg, args, mesh, options)
+        args = _chunk_args(a, step, n, keys, scenes, boxes, masks, table.variables,
+                           table.index[method.name], mesh)
+        exe, cs = compiled_episode(vmapped, table.scorers, cfg, args, mesh, options)
         compile_s += cs
         t0 = time.perf_counter()
         rec = distributed.to_host(jax.block_until_ready(exe(*args)))
@@ -277,7 +279,8 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
              robot_workers: int | None = None, journal=None, log=None) -> EvalResult:
     """Paper §V: every method on ``n_scenes`` seeded scenes -> Table I rows and episodes.
 
-    key: PRNG key (same key, same table up to timings); methods: registry names (default all);
+    key: PRNG key (same key, same table up to timings); methods: registry names or Method
+    entries (``methods.load``; default all registered), run by one compiled episode program;
     cfg: SensingConfig; nets / allow_untrained: as in ``run_episode`` (default: the shipped
     weights via ``load_scorenet``); batch_size: scenes per vmapped call (default
     ``default_batch_size()``: 1 on a CPU, 100 on an accelerator); timing: "batched" or
@@ -325,8 +328,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     cache_before = program_cache.counts()
     k_scene, k_prompt, k_ep = jax.random.split(key, 3)
     keys = jax.random.split(k_ep, n)
-    nets_of = {m.name: methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
-               for m in chosen}  # the weights
+    table = methods_lib.method_table(chosen, nets, cfg.grid, allow_untrained)  # the weights
     step = _chunk_step(batch_size, timing, mesh)
     done = {}
     if journal is not None:
@@ -334,7 +336,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
                    methods=[m.name for m in chosen], batch_size=batch_size, timing=timing,
                    sensing=cfg.to_dict(), scene=repr(scene_cfg), robot=robot.to_dict(),
                    devices=1 if mesh is None else mesh.size,
-                   nets={m.name: journal_lib.fingerprint(nets_of[m.name][1]) for m in chosen})
+                   method_settings=_method_settings(chosen),
+                   nets={m.name: journal_lib.fingerprint(table.variables_of(m.name))
+                         for m in chosen})
         done = journal_lib.open_journal(journal, json.loads(json.dumps(run, default=str)),
                                         log or (lambda m: None))
     starts = range(0, n, step)
@@ -348,7 +352,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
         wait = None
         if mesh is None:
             a_scenes, a_boxes, a_masks = _abstract_inputs(k_scene, scene_cfg, n, cfg.grid)
-            wait = _start_precompile(left, nets_of, a_scenes, keys, a_boxes, a_masks, cfg, step,
+            wait = _start_precompile(left, table, a_scenes, keys, a_boxes, a_masks, cfg, step,
                                      mesh, compile_workers, options=xla_options, progress=progress)
         t_data = time.perf_counter()
         scenes = sample_scenes(k_scene, scene_cfg, n)
@@ -361,7 +365,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
         # scenes, prompts and ROIs, weights (lowering the programs excluded)
         setup_wall = (t_compile - t_start) + (time.perf_counter() - t_data)
         if wait is None:
-            wait = _start_precompile(left, nets_of, scenes, keys, boxes, masks, cfg, step, mesh,
+            wait = _start_precompile(left, table, scenes, keys, boxes, masks, cfg, step, mesh,
                                      compile_workers, options=xla_options, progress=progress)
         compile_s = dict.fromkeys((m.name for m in chosen), 0.0) | wait()
         t0 = time.perf_counter()
@@ -382,7 +386,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
             def record(a, rows, name=m.name):
                 journal_lib.append_chunk(journal, name, a, rows)
 
-            rows, late = _run_method(m, *nets_of[m.name], scenes, tasks, keys, boxes, masks,
+            rows, late = _run_method(m, table, scenes, tasks, keys, boxes, masks,
                                      cfg, step, pool, pending, bar, mesh, xla_options,
                                      done={a: r for (k, a), r in done.items() if k == m.name},
                                      record=record if journal is not None else None)
@@ -399,6 +403,7 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
     untrained = _untrained(chosen, nets, allow_untrained)
     settings = dict(n_scenes=int(n_scenes), methods=[m.name for m in chosen],
                     batch_size=batch_size, timing=timing, sensing=cfg.to_dict(),
+                    method_settings=_method_settings(chosen),
                     robot=robot.to_dict(), untrained_nets=untrained,
                     prompt_mismatch=int(sum(not t.prompt_ok for t in tasks)),
                     device=jax.devices()[0].platform, jax=jax.__version__,
@@ -435,6 +440,23 @@ def evaluate_into(out_dir, key, n_scenes: int = 100, methods=None, *, restart: b
         paths = report.write_results(res, out_dir, command=command)
         os.unlink(journal)  # the results hold every episode now
     return res, paths
+
+
+def _method_settings(chosen) -> dict:
+    """{method name: its MethodConfig as plain data} (run.json; a journal resumes only a run
+    with the same settings)."""
+    return {m.name: _plain(m.default_config) for m in chosen}
+
+
+def _plain(x):
+    """A config dataclass as JSON-ready data, field by field (nested configs too)."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(x):
+        return {f.name: _plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, (tuple, list)):
+        return [_plain(v) for v in x]
+    return x
 
 
 def _untrained(chosen, nets, allow_untrained) -> list:

@@ -19,62 +19,64 @@ import numpy as np
 
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.planning.episode import sensing_episode
+from lgas_jax._src.planning.episode import MethodIndex, sensing_episode
 from lgas_jax._src.evaluation.result import EpisodeResult, episode_images, result_from_record
 from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
-from lgas_jax._src.planning.scorers import Scorer
 from lgas_jax._src.runtime import program_cache
 from lgas_jax._src.scene.scene import Scene
 from lgas_jax._src.sensing.views import initial_viewpoint
 
 
-def _batched_episodes(keys, scenes, roi_boxes, roi_masks, variables, policy, *, scorer, cfg):
-    """``sensing_episode`` vmapped over a leading scene axis (net weights and policy shared)."""
-    one = functools.partial(sensing_episode, scorer=scorer, cfg=cfg)
-    return jax.vmap(one, in_axes=(0, 0, 0, 0, None, None))(keys, scenes, roi_boxes, roi_masks,
-                                                           variables, policy)
+def _batched_episodes(keys, scenes, roi_boxes, roi_masks, variables, method, *, scorers, cfg):
+    """``sensing_episode`` vmapped over a leading scene axis (net weights and method shared)."""
+    one = functools.partial(sensing_episode, scorers=scorers, cfg=cfg)
+    return jax.vmap(one, in_axes=EPISODE_AXES)(keys, scenes, roi_boxes, roi_masks, variables,
+                                               method)
 
 
-_JITS = {False: jax.jit(sensing_episode, static_argnames=("scorer", "cfg")),
-         True: jax.jit(_batched_episodes, static_argnames=("scorer", "cfg"))}
+_JITS = {False: jax.jit(sensing_episode, static_argnames=("scorers", "cfg")),
+         True: jax.jit(_batched_episodes, static_argnames=("scorers", "cfg"))}
 _COMPILED: dict = {}
 
 
-# vmap axes of episode_args: keys, scenes, ROI boxes, ROI masks batched; weights, policy shared
+# vmap axes of episode_args: keys, scenes, ROI boxes, ROI masks batched; weights, method shared
 EPISODE_AXES = (0, 0, 0, 0, None, None)
 
 
-def _signature(batched, scorer, cfg, args, mesh, options=None):
+def _signature(batched, scorers, cfg, args, mesh, options=None):
     leaves, tree = jax.tree_util.tree_flatten(args)
-    return (batched, scorer, cfg, tree, mesh, tuple(sorted((options or {}).items())),
+    return (batched, scorers, cfg, tree, mesh, tuple(sorted((options or {}).items())),
             tuple((x.shape, str(x.dtype), bool(getattr(x, "weak_type", False))) for x in leaves))
 
 
-def _lower(batched, scorer, cfg, args, mesh):
+def _lower(batched, scorers, cfg, args, mesh):
     if mesh is None:  # from the disk cache when the persistent compilation cache is on
-        return program_cache.lower(_JITS[batched], args, dict(scorer=scorer, cfg=cfg),
+        return program_cache.lower(_JITS[batched], args, dict(scorers=scorers, cfg=cfg),
                                    "batched_episodes" if batched else "sensing_episode")
     from lgas_jax._src.runtime import distributed
 
-    return distributed.sharded_vmap(sensing_episode, mesh, EPISODE_AXES, scorer=scorer,
+    return distributed.sharded_vmap(sensing_episode, mesh, EPISODE_AXES, scorers=scorers,
                                     cfg=cfg).lower(*args)
 
 
-def compiled_episode(batched: bool, scorer: Scorer, cfg: SensingConfig, args, mesh=None,
+def compiled_episode(batched: bool, scorers: tuple, cfg: SensingConfig, args, mesh=None,
                      options: dict | None = None):
     """(executable, compile seconds) of the (batched) core for these argument shapes.
 
+    scorers: the run's table of planners (methods.method_table), the same for every method of
+    the run, whose MethodIndex is an argument: one program serves them all.
     Compiled ahead of time and cached, so timed calls never include compilation; the compile
     seconds are 0.0 on a cache hit. mesh: a device mesh (distributed.make_mesh) splits a
     batched call's scenes over its devices (args placed with distributed.place). options: XLA
     compiler options of this program (e.g. {"xla_gpu_autotune_level": "0"}; as XLA_FLAGS
     names them, without the dashes).
     """
-    sig = _signature(batched, scorer, cfg, args, mesh, options)
+    sig = _signature(batched, scorers, cfg, args, mesh, options)
     if sig in _COMPILED:
         return _COMPILED[sig], 0.0
     t0 = time.perf_counter()
-    exe = _lower(batched, scorer, cfg, args, mesh).compile(compiler_options=options)
+    exe = _lower(batched, scorers, cfg, args, mesh).compile(compiler_options=options)
+    program_cache.note_episode_program()
     _COMPILED[sig] = exe
     return exe, time.perf_counter() - t0
 
@@ -100,21 +102,16 @@ def check_compiler_options(options: dict | None) -> dict | None:
     return dict(options)
 
 
-# Lowering order of start_precompile, longest XLA compile first so that it starts first:
-# first-call compile seconds per scorer kind, H100, batches of 100 (results/gpu_eval/run.json):
-# oracle 23.1, roi 21.7, random 17.4, ig 16.4, scene 16.3
-_COMPILE_RANK = {"oracle": 0, "roi": 1, "random": 2, "ig": 3, "scene": 4}
-
-
 def start_precompile(jobs, workers: int | None = None, longest_first: bool = True,
                      options: dict | None = None, labels=None, bar=None):
-    """Start compiling several episode programs: jobs = [(batched, scorer, cfg, args, mesh)];
+    """Start compiling several episode programs: jobs = [(batched, scorers, cfg, args, mesh)];
     returns ``wait()``, which blocks until all are compiled and returns each job's seconds.
 
     args may be abstract (jax.ShapeDtypeStruct leaves): only shapes and dtypes are needed, so
     a caller can start compiling before its data exist and prepare them meanwhile. Tracing and
     lowering run here, one after the other (Python), the program expected to compile longest
-    first (_COMPILE_RANK; longest_first=False: in the jobs' order); each XLA compilation,
+    first (the one with the most planners; longest_first=False: in the jobs' order); each XLA
+    compilation,
     which releases the GIL, runs in a worker thread as soon as its program is lowered
     (workers: default one per program, at most os.cpu_count()). The executables land in the
     cache that ``compiled_episode`` reads (options: as there, for every job). A job's seconds
@@ -149,7 +146,9 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
 
     def build(lowered):
         t0 = time.perf_counter()
-        return lowered.compile(compiler_options=options), time.perf_counter() - t0
+        exe = lowered.compile(compiler_options=options)
+        program_cache.note_episode_program()
+        return exe, time.perf_counter() - t0
 
     lock, counted = threading.Lock(), set()
 
@@ -165,7 +164,7 @@ def start_precompile(jobs, workers: int | None = None, longest_first: bool = Tru
     pool = ThreadPoolExecutor(max_workers=workers or min(len(first), os.cpu_count() or 1))
     futures = []
     try:
-        order = sorted(first.items(), key=lambda kv: _COMPILE_RANK.get(jobs[kv[1]][1].kind, 0)
+        order = sorted(first.items(), key=lambda kv: -len(jobs[kv[1]][1])
                        ) if longest_first else first.items()
         for sig, i in order:
             show(tracing=name[sig])
@@ -193,15 +192,17 @@ def precompile_count(jobs, options: dict | None = None) -> int:
     return len({_signature(*job, options) for job in jobs} - set(_COMPILED))
 
 
-def episode_args(key, scene, roi_box, roi_mask, variables, policy: int):
-    """Canonical dtypes of the core's arguments (one cache entry per shape)."""
+def episode_args(key, scene, roi_box, roi_mask, variables, method: MethodIndex):
+    """Canonical dtypes of the core's arguments (one cache entry per shape). variables: one
+    tree per planner of the run's table; method: the MethodIndex of the method to run."""
     key = jnp.asarray(key)
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         key = jax.random.key_data(key)
     f = jax.tree_util.tree_map(jnp.asarray, scene)
     return (jnp.asarray(key, jnp.uint32), f, jnp.asarray(roi_box, jnp.float32),
-            jnp.asarray(roi_mask, bool), jax.tree_util.tree_map(jnp.asarray, variables),
-            jnp.int32(policy))
+            jnp.asarray(roi_mask, bool),
+            tuple(jax.tree_util.tree_map(jnp.asarray, v) for v in variables),
+            MethodIndex(scorer=jnp.int32(method.scorer), policy=jnp.int32(method.policy)))
 
 
 def check_one_scene(scene) -> None:
@@ -235,7 +236,7 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     """Language-guided active sensing of ONE scene (paper Alg. 2) with a registry ``method``.
 
     key: PRNG key (same key, same episode); prompt: e.g. "show me behind the purple cylinder"
-    (or a ready ``Roi``); method: a key of ``METHODS``; cfg: SensingConfig; nets: optional
+    (or a ready ``Roi``); method: a key of ``METHODS`` or a Method (``methods.load``); cfg: SensingConfig; nets: optional
     {"roi"|"scene": (net, variables)} instead of the weights shipped in lgas_jax/weights/
     (``load_scorenet``); allow_untrained: run a learned method with a random net when no
     weights are shipped (warns); images: re-render I^0..I^n; backend: prompt parser backend;
@@ -258,9 +259,9 @@ def run_episode(key, scene: Scene, prompt, method: str = "ours", *,
     t0 = time.perf_counter()
     roi, cmd = ground_prompt(prompt, scene, cfg.grid, backend, after)
     parse_s = time.perf_counter() - t0
-    scorer, variables = methods_lib.resolve_scorer(m, nets, cfg.grid, allow_untrained)
-    args = episode_args(key, scene, roi.box, roi.mask, variables, m.policy)
-    exe, compile_s = compiled_episode(False, scorer, cfg, args)
+    table = methods_lib.method_table([m], nets, cfg.grid, allow_untrained)
+    args = episode_args(key, scene, roi.box, roi.mask, table.variables, table.index[m.name])
+    exe, compile_s = compiled_episode(False, table.scorers, cfg, args)
     t0 = time.perf_counter()
     rec = jax.block_until_ready(exe(*args))
     plan_s = time.perf_counter() - t0

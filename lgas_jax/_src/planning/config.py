@@ -1,7 +1,8 @@
-"""Static settings of the sensing pipeline (paper Alg. 2, §V), one frozen dataclass.
+"""Static settings of the sensing pipeline (paper Alg. 2, §V): the episode's rules
+(``SensingConfig``) and a method's own planner settings (``MethodConfig``).
 
-Everything here is static (``pytree_node=False``): a SensingConfig is a jit static argument, and
-changing any field recompiles the episode.
+Everything here is static (``pytree_node=False``): both are jit static arguments of the episode,
+and changing any field recompiles it.
 """
 
 from __future__ import annotations
@@ -24,13 +25,38 @@ CHEAP_MPC = MPCConfig(num_uniform=96, num_components=7, iterations=2, num_sample
                       num_elites=16)
 IG_CAMERA = CameraConfig(width=32, height=18)
 ORACLE_CAMERA = CameraConfig(width=64, height=36)
+
+
+@struct.dataclass
+class MethodConfig:
+    """A sensing method's own settings (planning/methods.py: each entry's ``default_config``).
+
+    mpc: its GMM-MPC budget (None: the episode's ``SensingConfig.mpc``); score_cam: the camera
+    its scorer casts rays (IG) or renders (Oracle) with; ig_step: IG's ray-march step, in
+    voxels; trunk_dtype: "float32" or "bfloat16": the learned scorers' 3D-CNN trunk computes in
+    this dtype (weights cast at each decision; features and head stay float32).
+    """
+
+    mpc: MPCConfig | None = struct.field(pytree_node=False, default=None)
+    score_cam: CameraConfig | None = struct.field(pytree_node=False, default=None)
+    ig_step: float = struct.field(pytree_node=False, default=0.5)
+    trunk_dtype: str = struct.field(pytree_node=False, default="float32")
+
+    def __post_init__(self):
+        own = "MethodConfig"
+        check_type(own, "mpc", self.mpc, MPCConfig, optional=True)
+        check_type(own, "score_cam", self.score_cam, CameraConfig, optional=True)
+        check_number(own, "ig_step", self.ig_step, 0.05, 1.0, unit="voxels")
+        check_trunk_dtype(self.trunk_dtype, "MethodConfig.trunk_dtype")
+
+
 # How removed objects leave the scene: by the arm, or idealized (paper §V as written).
 MANIPULATIONS = ("arm", "ideal")
 
 
 @struct.dataclass
 class SensingConfig:
-    """Settings of one episode (Alg. 2) and of the methods' planners.
+    """The rules of one episode (Alg. 2); a method's own settings are its ``MethodConfig``.
 
     c_max: ROI coverage that ends the episode with success (paper: 0.8);
     max_views: most planned viewpoints (paper: 8; the overview v0 is not counted, the robot
@@ -65,8 +91,7 @@ class SensingConfig:
     empty set and c = 0 (line 1 read literally; I^0 only goes to the user; at least one
     viewpoint is planned).
     grid, cam, views: voxel grid, the robot's camera, viewpoint limits;
-    mpc: GMM-MPC budget of the ScoreNet methods; cheap_mpc, ig_cam, oracle_cam: budget and
-    scoring cameras of IG and Oracle (see CHEAP_MPC); ig_step: IG ray-march step, in voxels;
+    mpc: GMM-MPC budget of a method whose ``MethodConfig.mpc`` is None (the ScoreNet methods);
     sensor_noise: None (default): perfect depth and masks; a ``SensorNoise``: every frame the
     episode integrates passes through that sensor model (sensing/noise.py; the Oracle's scoring
     renders stay perfect, it is an upper bound);
@@ -76,8 +101,6 @@ class SensingConfig:
     can differ from them by a float ulp (XLA fuses the renderer with its neighbours there), enough
     to flip a voxel now and then; a recording to replay step by step keeps the frames. Costs
     (1 + S) x H x W x 8 bytes per episode.
-    trunk_dtype: "float32" (default) or "bfloat16": the learned scorers' 3D-CNN trunk computes
-    in this dtype (weights cast at each decision; features and head stay float32).
     arm: the ``ArmConfig`` (arm/config.py): the gripper on the flange (``arm.gripper``, its
     TCP, capsules and camera mount reach every arm test); grasp: a ``GraspConfig`` (default):
     an object can be removed only when the arm can grasp it now (arm.grasp); None: any visible
@@ -112,13 +135,8 @@ class SensingConfig:
     cam: CameraConfig = struct.field(pytree_node=False, default_factory=CameraConfig)
     views: ViewConfig = struct.field(pytree_node=False, default_factory=ViewConfig)
     mpc: MPCConfig = struct.field(pytree_node=False, default_factory=MPCConfig)
-    cheap_mpc: MPCConfig = struct.field(pytree_node=False, default=CHEAP_MPC)
-    ig_cam: CameraConfig = struct.field(pytree_node=False, default=IG_CAMERA)
-    oracle_cam: CameraConfig = struct.field(pytree_node=False, default=ORACLE_CAMERA)
-    ig_step: float = struct.field(pytree_node=False, default=0.5)
     sensor_noise: SensorNoise | None = struct.field(pytree_node=False, default=None)
     keep_frames: bool = struct.field(pytree_node=False, default=False)
-    trunk_dtype: str = struct.field(pytree_node=False, default="float32")
     arm: ArmConfig = struct.field(pytree_node=False, default_factory=ArmConfig)
     manipulation: str = struct.field(pytree_node=False, default="arm")
 
@@ -137,12 +155,9 @@ class SensingConfig:
         for name in ("integrate_overview", "keep_frames"):
             check_type(own, name, getattr(self, name), bool)
         for name, typ in (("grid", GridConfig), ("cam", CameraConfig), ("views", ViewConfig),
-                          ("mpc", MPCConfig), ("cheap_mpc", MPCConfig), ("ig_cam", CameraConfig),
-                          ("oracle_cam", CameraConfig)):
+                          ("mpc", MPCConfig)):
             check_type(own, name, getattr(self, name), typ)
         check_type(own, "sensor_noise", self.sensor_noise, SensorNoise, optional=True)
-        check_trunk_dtype(self.trunk_dtype, "SensingConfig.trunk_dtype")
-        check_number(own, "ig_step", self.ig_step, 0.05, 1.0, unit="voxels")
         check_type(own, "arm", self.arm, ArmConfig)
         check_choice(own, "manipulation", self.manipulation, MANIPULATIONS)
 
@@ -168,9 +183,7 @@ class SensingConfig:
                     near_view_angle_deg=self.near_view_angle_deg,
                     integrate_overview=self.integrate_overview,
                     voxel=self.grid.voxel, grid_extent=list(self.grid.extent),
-                    cam=cam(self.cam), ig_cam=cam(self.ig_cam), oracle_cam=cam(self.oracle_cam),
-                    mpc=m(self.mpc), cheap_mpc=m(self.cheap_mpc), ig_step=self.ig_step,
-                    reach=self.views.reach, trunk_dtype=self.trunk_dtype,
+                    cam=cam(self.cam), mpc=m(self.mpc), reach=self.views.reach,
                     sensor_noise=None if self.sensor_noise is None
                     else self.sensor_noise.to_dict(),
                     **self.arm.to_dict(),

@@ -55,6 +55,8 @@ Choices Alg. 2 leaves open (documented once):
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -67,12 +69,13 @@ from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.gmm import gmm_mpc
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.arm.placement import Placement, find_place, turn_quat
-from lgas_jax._src.planning.removal import candidates, frame_objects, select_object
+from lgas_jax._src.planning.removal import (FrameObjects, candidates, frame_objects,
+                                            select_object)
 from lgas_jax._src.planning.scorers import Scorer, make_score_fn
 from lgas_jax._src.sensing.noise import apply_sensor_noise, frame_noise_key
 from lgas_jax._src.scene.scene import Scene
 from lgas_jax._src.sensing.views import feasible, initial_viewpoint, search_bounds
-from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate
+from lgas_jax._src.sensing.voxels import VoxelState, coverage, init_grid, integrate
 
 
 @struct.dataclass
@@ -210,9 +213,9 @@ def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Sco
     visited (V, 6), n_visited: viewpoints already taken; candidates that repeat one of them
     (``revisits``) are infeasible.
     """
-    mpc = cfg.mpc if scorer.learned else cfg.cheap_mpc
+    mpc = scorer.mpc(cfg)
     lower, upper = search_bounds(scene, cfg.views)
-    score_fn = make_score_fn(scorer, variables, scene, state, roi_mask, cfg)
+    score_fn = make_score_fn(scorer, variables, scene, state, roi_mask)
 
     k_arm = jax.random.fold_in(key, 1)
     arm = cfg.views.reach_model == "arm"
@@ -247,182 +250,292 @@ def plan_viewpoint(key, scene: Scene, state, roi_mask, variables, *, scorer: Sco
     return jnp.where(ok, best, initial_viewpoint(scene, cfg.views)), score
 
 
-def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, policy, *,
-                    scorer: Scorer, cfg: SensingConfig) -> EpisodeRecord:
+@struct.dataclass
+class MethodIndex:
+    """A method of the run as data (methods.method_table): scorer, the index of its planner in
+    the episode's table (``lax.switch``); policy, the index of its removal policy in
+    removal.POLICIES. Traced, so every method of a run shares one compiled episode."""
+
+    scorer: jax.Array
+    policy: jax.Array
+
+
+@struct.dataclass
+class Inputs:
+    """What one episode reads and never changes. key: the episode's PRNG key; scene: all
+    objects in place; roi_box (2, 3); roi_mask (X, Y, Z); variables: one net-variables tree per
+    planner of ``scorers``; method: the MethodIndex; v0: the overview viewpoint; grasps: every
+    object's grasps (reach solved once; None without an arm test); scorers, cfg: static."""
+
+    key: jax.Array
+    scene: Scene
+    roi_box: jax.Array
+    roi_mask: jax.Array
+    variables: tuple
+    method: MethodIndex
+    v0: jax.Array
+    grasps: object
+    scorers: tuple = struct.field(pytree_node=False, default=())
+    cfg: SensingConfig = struct.field(pytree_node=False, default=None)
+
+    @property
+    def num_slots(self) -> int:
+        return self.scene.num_slots
+
+    @property
+    def out_of_scene(self) -> bool:
+        """Removed objects leave the scene with no place search: ideal manipulation, or
+        "staging" without an arm (the ideal hand the no-arm mode compares with)."""
+        arm = self.cfg.arm
+        return self.cfg.manipulation == "ideal" or (arm.grasp is None
+                                                    and arm.relocation == "staging")
+
+
+@struct.dataclass
+class Context:
+    """The carry of the episode's loops (as MJX's solver carries its Context).
+
+    key: PRNG key of the next viewpoint's draws; state: the belief S^t; cov: ROI coverage;
+    rec: the EpisodeRecord so far; last_view (K, 6), last_gain (K,): each object's latest
+    removal, where and what it gained (inf: never removed), for the futile-removal rule.
+    The viewpoint being worked at: view (6,), k_rm (its removal draws), futile (K,).
+    Its removal phase: cur (the scene as it stands: relocated objects where they were put),
+    moved (K,) objects taken in this phase, frame (the latest image's FrameObjects), slot,
+    found, grasp_q (3, 7), place: the next object the policy chose, its grasp and its place;
+    passes: observations at this viewpoint so far (the first sees every object in place).
+    """
+
+    key: jax.Array
+    state: VoxelState
+    cov: jax.Array
+    rec: EpisodeRecord
+    last_view: jax.Array
+    last_gain: jax.Array
+    view: jax.Array
+    k_rm: jax.Array
+    futile: jax.Array
+    cur: Scene
+    moved: jax.Array
+    frame: FrameObjects
+    slot: jax.Array
+    found: jax.Array
+    grasp_q: jax.Array
+    place: Placement
+    passes: jax.Array
+
+
+def shot(ep: Inputs, scene: Scene, view, frame):
+    """Image number ``frame`` of the episode (0 = I^0), through cfg.sensor_noise if set (its
+    key depends on the episode key and the frame only: recordings redraw it)."""
+    r = render_lib.render_jit(scene, view, ep.cfg.cam)
+    if ep.cfg.sensor_noise is None:
+        return r
+    return apply_sensor_noise(frame_noise_key(ep.key, frame), r, ep.cfg.sensor_noise)
+
+
+def _phase_start(ep: Inputs) -> dict:
+    """The removal phase's fields as a phase begins: every object where ``scene`` puts it."""
+    k = ep.num_slots
+    zeros = jnp.zeros(k, jnp.float32)
+    return dict(cur=ep.scene, moved=jnp.zeros(k, bool), slot=jnp.int32(0),
+                      found=jnp.bool_(False), grasp_q=jnp.zeros((3, 7)),
+                      place=Placement.none(jnp.zeros(3)), passes=jnp.int32(0),
+                      frame=FrameObjects(blocking=zeros, points=jnp.zeros(k, jnp.int32),
+                                         overlap=jnp.zeros(k, bool), nearest=zeros))
+
+
+def start(ep: Inputs) -> Context:
+    """Alg. 2 lines 1-3: the empty belief S^0, observe(v^0) (integrated with
+    cfg.integrate_overview), the empty record (I^0 in it with cfg.keep_frames)."""
+    cfg, k = ep.cfg, ep.num_slots
+    v_max, r_max = cfg.max_views, cfg.removals_per_view(k)
+    state = init_grid(ep.scene, cfg.grid)
+    overview = shot(ep, ep.scene, ep.v0, 0) if cfg.integrate_overview or cfg.keep_frames else None
+    if cfg.integrate_overview:  # Alg. 2 line 3: observe(v^0)
+        state = integrate(state, overview.depth, ep.v0, cfg.cam, cfg.sensor_noise is None)
+    rec = _empty_record(v_max, v_max * (1 + r_max), k)
+    if cfg.keep_frames:
+        hw = (1 + v_max * (1 + r_max), cfg.cam.height, cfg.cam.width)
+        rec = rec.replace(frame_depth=jnp.zeros(hw, jnp.float32).at[0].set(overview.depth),
+                          frame_seg=jnp.zeros(hw, jnp.int32).at[0].set(overview.seg))
+    cov0 = coverage(state, ep.roi_mask)
+    rec = rec.replace(coverage0=cov0)
+    return Context(key=ep.key, state=state, cov=cov0, rec=rec,
+                   last_view=jnp.zeros((k, 6), jnp.float32),
+                   last_gain=jnp.full((k,), jnp.inf, jnp.float32), view=ep.v0, k_rm=ep.key,
+                   futile=jnp.zeros(k, bool), **_phase_start(ep))
+
+
+def choose_viewpoint(ep: Inputs, ctx: Context) -> Context:
+    """Alg. 2 line 7: GMM-MPC (Alg. 1) on the current belief, the scene restored, with the
+    method's planner: ``lax.switch`` over the run's table (one branch: a plain call). The
+    overview and every viewpoint taken so far are excluded (``revisits``); objects whose
+    removal from a nearby viewpoint gained nothing stay in place (``futile_removals``)."""
+    key, k_plan, k_rm = jax.random.split(ctx.key, 3)
+    visited = jnp.concatenate([ep.v0[None], ctx.rec.views])
+
+    def planner(i):
+        return lambda: plan_viewpoint(k_plan, ep.scene, ctx.state, ep.roi_mask, ep.variables[i],
+                                      scorer=ep.scorers[i], cfg=ep.cfg, visited=visited,
+                                      n_visited=ctx.rec.n_views + 1)
+
+    view, score = jax.lax.switch(ep.method.scorer, [planner(i) for i in range(len(ep.scorers))])
+    vi = ctx.rec.n_views
+    rec = ctx.rec.replace(views=ctx.rec.views.at[vi].set(view),
+                          plan_score=ctx.rec.plan_score.at[vi].set(score))
+    return ctx.replace(key=key, k_rm=k_rm, view=view, rec=rec,
+                       futile=futile_removals(view, ctx.last_view, ctx.last_gain, ep.cfg))
+
+
+def take_out(ep: Inputs, ctx: Context) -> Context:
+    """Alg. 2 lines 12-13 (passes after the first): pop the chosen object and relocate it (on
+    the board, or out to the side table, turned with the hand; out of the scene with
+    ``out_of_scene``); a chosen object always has its place (``choose_removal``)."""
+    take, slot, place, cur = ctx.passes > 0, ctx.slot, ctx.place, ctx.cur
+    if ep.out_of_scene:
+        cur = cur.replace(active=jnp.where(take, cur.active.at[slot].set(False), cur.active))
+    else:
+        put = take & place.ok
+        cur = cur.replace(
+            obj_pos=jnp.where(put, cur.obj_pos.at[slot].set(place.pos), cur.obj_pos),
+            obj_quat=jnp.where(put, cur.obj_quat.at[slot].set(
+                turn_quat(cur.obj_quat[slot], place.turn)), cur.obj_quat))
+    return ctx.replace(cur=cur, moved=jnp.where(take, ctx.moved.at[slot].set(True), ctx.moved))
+
+
+def observe(ep: Inputs, ctx: Context) -> Context:
+    """observe(v) of Alg. 2 lines 8, 14: the image of the scene as it stands, the belief update
+    (eq. 1's coverage), the per-object frame summary (removal.py), the step in the record and,
+    after a removal, what it gained (for ``futile_removals``)."""
+    cfg, take = ep.cfg, ctx.passes > 0
+    rec, vi = ctx.rec, ctx.rec.n_views
+    # a real sensor's 0 is "invalid", the perfect renderer's "no return within range"
+    r = shot(ep, ctx.cur, ctx.view, rec.n_steps + 1)
+    state = integrate(ctx.state, r.depth, ctx.view, cfg.cam, cfg.sensor_noise is None)
+    cov = coverage(state, ep.roi_mask)
+    frame = frame_objects(r.depth, r.seg, ctx.view, cfg.cam, state, ep.roi_box, ep.num_slots)
+    place = jax.tree_util.tree_map(lambda x: jnp.where(take, x, jnp.zeros_like(x)), ctx.place)
+    rec = _log(rec, vi, jnp.where(take, ctx.slot, -1), cov, ctx.cur.active, r,
+               jnp.where(take, ctx.grasp_q, 0.0), place)
+    at = jnp.where(take, ctx.slot, ep.num_slots)  # out of range: the update is dropped
+    return ctx.replace(state=state, cov=cov, frame=frame, rec=rec,
+                       last_view=ctx.last_view.at[at].set(ctx.view, mode="drop"),
+                       last_gain=ctx.last_gain.at[at].set(cov - ctx.cov, mode="drop"))
+
+
+def choose_removal(ep: Inputs, ctx: Context) -> Context:
+    """Alg. 2 lines 9, 15: the next object (removal.select_object under the method's policy)
+    among those the arm can grasp now and that have a place (``find_place``: an object with
+    none stays and the policy takes the next one); those the policy would have taken but the
+    arm could not are marked in the record (grasp_skipped / refused / place_refused)."""
+    cfg, arm, k = ep.cfg, ep.cfg.arm, ep.num_slots
+    key, cur, rec, info = jax.random.fold_in(ctx.k_rm, ctx.passes), ctx.cur, ctx.rec, ctx.frame
+    policy = ep.method.policy
+    takeable = cur.active & ~(ctx.moved | ctx.futile)
+    if ep.grasps is None:
+        can, q, opening = None, jnp.zeros((k, 3, 7)), jnp.zeros(k)
+    else:
+        can, q, opening = grasp_choice(ep.grasps, cur, cur.active, arm.grasp)
+        wanted = candidates(info, takeable, policy, cfg.min_block_score, cfg.min_visible_points)
+        why = refusal_reasons(ep.grasps, cur, cur.active, arm.gripper)
+        rec = rec.replace(grasp_skipped=rec.grasp_skipped | (wanted & ~can),
+                          refused=rec.refused | (why & (wanted & ~can)[:, None]))
+
+    def pick(refused):
+        return select_object(key, info, takeable & ~refused, policy, cfg.min_block_score,
+                             cfg.min_visible_points, graspable=can)
+
+    slot, found = pick(jnp.zeros(k, bool))
+    place = Placement.none(cur.obj_pos[jnp.maximum(slot, 0)])  # slot -1: nothing found
+    if not ep.out_of_scene:
+        slot, found, place, rec = _find_places(ep, ctx, key, slot, found, place, q, opening,
+                                               pick, rec)
+    return ctx.replace(slot=slot, found=found, grasp_q=q[jnp.maximum(slot, 0)], place=place,
+                       rec=rec, passes=ctx.passes + 1)
+
+
+def _find_places(ep, ctx, key, slot, found, place, q, opening, pick, rec):
+    """``choose_removal``'s place search: while the chosen object has no place (neither on the
+    board nor on the side table, as the relocation mode allows) it stays, and the policy
+    takes the next one."""
+    arm, k = ep.cfg.arm, ep.num_slots
+    no_place = np.asarray([r == "no_place" for r in REFUSAL_REASONS])
+
+    def search(key, slot):
+        return find_place(key, ctx.cur, slot, q[slot], ctx.state, ctx.view, ep.roi_box,
+                          arm.placement, arm.relocation, arm.grasp, arm.gripper, opening[slot])
+
+    def p_cond(c):
+        _, found, place, _, _ = c
+        return found & ~place.ok
+
+    def p_body(c):
+        slot, _, _, refused, n = c
+        place = search(jax.random.fold_in(key, n), slot)
+        refused = refused | ((jnp.arange(k) == slot) & ~place.ok)
+        nxt, nxt_found = pick(refused)
+        return (jnp.where(place.ok, slot, nxt), place.ok | nxt_found, place, refused, n + 1)
+
+    slot, found, place, refused, n = jax.lax.while_loop(
+        p_cond, p_body, (slot, found, place, jnp.zeros(k, bool), jnp.int32(0)))
+    rec = rec.replace(place_tries=rec.place_tries + n,
+                      place_failed=rec.place_failed + refused.sum(),
+                      place_refused=rec.place_refused | refused,
+                      refused=rec.refused | (refused[:, None] & no_place[None]))
+    return slot, found, place, rec
+
+
+def removal_pass(ep: Inputs, ctx: Context) -> Context:
+    """One pass of the removal phase (lines 8-16 in one loop, so the program holds one copy of
+    the renderer and the frame summary): the first pass observes v with every object in
+    place, each later one first takes out the object chosen after the pass before."""
+    return choose_removal(ep, observe(ep, take_out(ep, ctx)))
+
+
+def more_removals(ep: Inputs, ctx: Context):
+    """Alg. 2 line 10: the phase goes on while c < c_max, the policy found an object and the
+    phase's bound (cfg.removals_per_view) is not reached; the first pass always runs."""
+    r_max = ep.cfg.removals_per_view(ep.num_slots)
+    return (ctx.passes == 0) | ((ctx.cov < ep.cfg.c_max) & ctx.found & (ctx.passes <= r_max))
+
+
+def restore(ep: Inputs, ctx: Context) -> Context:
+    """Alg. 2 line 17: every removed object back where it stood (the next plan and phase start
+    from ``scene`` itself); the phase's removals counted. Voxel labels only rise: space seen
+    while an object was away stays seen."""
+    n_rm, vi = ctx.passes - 1, ctx.rec.n_views
+    rec = ctx.rec.replace(removals=ctx.rec.removals.at[vi].set(n_rm), n_views=vi + 1,
+                          objects_moved=ctx.rec.objects_moved + n_rm)
+    return ctx.replace(rec=rec, **_phase_start(ep))
+
+
+def sensing_episode(key, scene: Scene, roi_box, roi_mask, variables, method: MethodIndex, *,
+                    scorers: tuple, cfg: SensingConfig) -> EpisodeRecord:
     """Alg. 2 (language-guided active sensing) for ONE scene, pure and jittable.
 
     key: PRNG key; scene: one Scene (all objects in place); roi_box (2, 3) world lo/hi;
-    roi_mask (X, Y, Z) bool on ``cfg.grid``; variables: the scorer net's variables ({} for
-    IG / Oracle / Random); policy: int32 index into removal.POLICIES (traced, so VB / RB / NB
-    share one compile); scorer, cfg: static. Returns the EpisodeRecord.
+    roi_mask (X, Y, Z) bool on ``cfg.grid``; variables: one net-variables tree per planner of
+    ``scorers`` ({} for IG / Oracle / Random); method: the MethodIndex (traced, so every
+    method of a run shares one compile); scorers (the run's planners), cfg: static. Returns
+    the EpisodeRecord.
     """
-    k_slots, v_max = scene.num_slots, cfg.max_views
-    r_max = cfg.removals_per_view(k_slots)
-    cam = cfg.cam
-    roi_box = jnp.asarray(roi_box, jnp.float32)
-    v0 = initial_viewpoint(scene, cfg.views)
-    state = init_grid(scene, cfg.grid)
-    episode_key = key
+    grasps = None
+    if cfg.arm.grasp is not None and cfg.manipulation != "ideal":  # no grasp test when ideal
+        grasps = grasp_candidates(jax.random.fold_in(key, 0x67726173), scene, cfg.arm.grasp,
+                                  cfg.arm.gripper)
+    ep = Inputs(key=key, scene=scene, roi_box=jnp.asarray(roi_box, jnp.float32),
+                roi_mask=roi_mask, variables=tuple(variables), method=method,
+                v0=initial_viewpoint(scene, cfg.views), grasps=grasps, scorers=tuple(scorers),
+                cfg=cfg)
 
-    def shot(sc, view, frame):
-        """Image number ``frame`` of the episode (0 = I^0), through cfg.sensor_noise if set
-        (its key depends on the episode key and the frame only: recordings redraw it)."""
-        r = render_lib.render_jit(sc, view, cam)
-        if cfg.sensor_noise is None:
-            return r
-        return apply_sensor_noise(frame_noise_key(episode_key, frame), r, cfg.sensor_noise)
+    def more_views(ctx):
+        return (ctx.rec.n_views < cfg.max_views) & (ctx.cov < cfg.c_max)
 
-    # a real sensor's 0 is "invalid", the perfect renderer's "no return within range"
-    zero_free = cfg.sensor_noise is None
-    overview = shot(scene, v0, 0) if cfg.integrate_overview or cfg.keep_frames else None
-    if cfg.integrate_overview:  # Alg. 2 line 3: observe(v^0)
-        state = integrate(state, overview.depth, v0, cam, zero_free)
-    cov0 = coverage(state, roi_mask)
+    def viewpoint(ctx):  # lines 7-17
+        ctx = choose_viewpoint(ep, ctx)
+        ctx = jax.lax.while_loop(functools.partial(more_removals, ep),
+                                 functools.partial(removal_pass, ep), ctx)
+        return restore(ep, ctx)
 
-    def look(state, cur, view, frame):
-        """observe(v) of Alg. 2: image of the scene as it stands now (``cur``: relocated
-        objects where they were put), belief update, coverage."""
-        r = shot(cur, view, frame)
-        state = integrate(state, r.depth, view, cam, zero_free)
-        info = frame_objects(r.depth, r.seg, view, cam, state, roi_box, k_slots)
-        return state, coverage(state, roi_mask), info, r
-
-    # reach of every object's grasps, once (objects only leave and come back to their place)
-    arm = cfg.arm
-    # ideal manipulation takes any object out: no grasp test, no placement search
-    ideal = cfg.manipulation == "ideal"
-    grasps = (None if arm.grasp is None or ideal else
-              grasp_candidates(jax.random.fold_in(key, 0x67726173), scene, arm.grasp,
-                               arm.gripper))
-    no_place = np.asarray([r == "no_place" for r in REFUSAL_REASONS])
-    # without an arm (grasp None) "staging" takes a removed object out of the scene, with no
-    # place search: an ideal hand, the comparison the no-arm mode is for
-    out_of_scene = ideal or (arm.grasp is None and arm.relocation == "staging")
-
-    def choose(key, info, cur, moved, state, view, rec):
-        """Lines 9, 15: the next object among those the arm can grasp now and (relocation
-        "shelf") can put down somewhere; the others the policy would have taken are marked in
-        rec.grasp_skipped / rec.refused / rec.place_refused. cur: the scene as it stands;
-        moved (K,): objects taken in this phase or futile here (not taken). -> (slot, found,
-        its grasp's joint angles (3, 7), its Placement, rec)."""
-        takeable = cur.active & ~moved
-        if grasps is None:
-            can, q, opening = None, jnp.zeros((k_slots, 3, 7)), jnp.zeros(k_slots)
-        else:
-            can, q, opening = grasp_choice(grasps, cur, cur.active, arm.grasp)
-            wanted = candidates(info, takeable, policy, cfg.min_block_score,
-                                cfg.min_visible_points)
-            why = refusal_reasons(grasps, cur, cur.active, arm.gripper)
-            rec = rec.replace(grasp_skipped=rec.grasp_skipped | (wanted & ~can),
-                              refused=rec.refused | (why & (wanted & ~can)[:, None]))
-
-        def pick(refused):
-            return select_object(key, info, takeable & ~refused, policy, cfg.min_block_score,
-                                 cfg.min_visible_points, graspable=can)
-
-        def search(key, slot):
-            return find_place(key, cur, slot, q[slot], state, view, roi_box, arm.placement,
-                              arm.relocation, arm.grasp, arm.gripper, opening[slot])
-
-        slot, found = pick(jnp.zeros(k_slots, bool))
-        at = jnp.maximum(slot, 0)  # an index to read at when nothing was found (slot -1)
-        none = Placement.none(cur.obj_pos[at])
-        if out_of_scene:
-            return slot, found, q[at], none, rec
-
-        # no place for the chosen object (neither on the board nor on the side table, as the
-        # relocation mode allows): it stays, and the policy takes the next one
-        def p_cond(c):
-            _, found, place, _, _ = c
-            return found & ~place.ok
-
-        def p_body(c):
-            slot, _, _, refused, n = c
-            place = search(jax.random.fold_in(key, n), slot)
-            refused = refused | ((jnp.arange(k_slots) == slot) & ~place.ok)
-            nxt, nxt_found = pick(refused)
-            return (jnp.where(place.ok, slot, nxt), place.ok | nxt_found, place, refused, n + 1)
-
-        slot, found, place, refused, n = jax.lax.while_loop(
-            p_cond, p_body, (slot, found, none, jnp.zeros(k_slots, bool), jnp.int32(0)))
-        rec = rec.replace(place_tries=rec.place_tries + n,
-                          place_failed=rec.place_failed + refused.sum(),
-                          place_refused=rec.place_refused | refused,
-                          refused=rec.refused | (refused[:, None] & no_place[None]))
-        return slot, found, q[jnp.maximum(slot, 0)], place, rec
-
-    def view_cond(c):
-        _, _, cov, rec, _ = c
-        return (rec.n_views < v_max) & (cov < cfg.c_max)
-
-    def view_body(c):
-        # last_view (K, 6), last_gain (K,): each object's latest removal, where and what it
-        # gained (inf: never removed), for the futile-removal rule
-        key, state, cov, rec, (last_view, last_gain) = c
-        key, k_plan, k_rm = jax.random.split(key, 3)
-        # Alg. 2 line 7: GMM-MPC on the current belief, the scene restored
-        # the overview and every viewpoint taken so far are excluded (see revisits)
-        visited = jnp.concatenate([v0[None], rec.views])
-        view, score = plan_viewpoint(k_plan, scene, state, roi_mask, variables, scorer=scorer,
-                                     cfg=cfg, visited=visited, n_visited=rec.n_views + 1)
-        vi = rec.n_views
-        rec = rec.replace(views=rec.views.at[vi].set(view),
-                          plan_score=rec.plan_score.at[vi].set(score))
-
-        # objects whose removal from a nearby viewpoint gained nothing stay in place
-        futile = futile_removals(view, last_view, last_gain, cfg)
-
-        # One loop for line 8 and the removal phase (lines 9-16), so the program holds one
-        # copy of the renderer and the frame summary: pass i = 0 observes v with every object
-        # in place, pass i >= 1 first takes out the object chosen after pass i - 1.
-        def rm_cond(d):
-            _, cov, _, _, _, _, _, found, i, _, _ = d
-            return (i == 0) | ((cov < cfg.c_max) & found & (i <= r_max))  # line 10
-
-        def rm_body(d):
-            state, cov_before, cur, moved, slot, gq, place, _, i, rec, (last_view, last_gain) = d
-            removed = jnp.where(i > 0, slot, -1)
-            # lines 12-13: pop, relocate (on the board, or out to the side table, turned with
-            # the hand); a chosen object always has its place (choose)
-            if out_of_scene:
-                cur = cur.replace(active=jnp.where(i > 0, cur.active.at[slot].set(False),
-                                                   cur.active))
-            else:
-                take = (i > 0) & place.ok
-                cur = cur.replace(
-                    obj_pos=jnp.where(take, cur.obj_pos.at[slot].set(place.pos), cur.obj_pos),
-                    obj_quat=jnp.where(take, cur.obj_quat.at[slot].set(
-                        turn_quat(cur.obj_quat[slot], place.turn)), cur.obj_quat))
-            take = i > 0
-            moved = jnp.where(take, moved.at[slot].set(True), moved)
-            state, cov, info, r = look(state, cur, view, rec.n_steps + 1)  # lines 8, 14
-            rec = _log(rec, vi, removed, cov, cur.active, r, jnp.where(take, gq, 0.0),
-                       jax.tree_util.tree_map(lambda x: jnp.where(take, x, jnp.zeros_like(x)),
-                                              place))
-            at = jnp.where(take, slot, k_slots)  # out of range: the update is dropped
-            last = (last_view.at[at].set(view, mode="drop"),
-                    last_gain.at[at].set(cov - cov_before, mode="drop"))
-            slot, found, gq, place, rec = choose(jax.random.fold_in(k_rm, i), info, cur,
-                                                 moved | futile, state, view, rec)  # 9, 15
-            return state, cov, cur, moved, slot, gq, place, found, i + 1, rec, last
-
-        none = Placement.none(jnp.zeros(3))
-        state, cov, _, _, _, _, _, _, passes, rec, last = jax.lax.while_loop(
-            rm_cond, rm_body, (state, cov, scene, jnp.zeros(k_slots, bool), jnp.int32(0),
-                               jnp.zeros((3, 7)), none, jnp.bool_(False), jnp.int32(0), rec,
-                               (last_view, last_gain)))
-        n_rm = passes - 1
-        # line 17: restoration -- the next iteration plans and looks with scene.active again
-        rec = rec.replace(removals=rec.removals.at[vi].set(n_rm), n_views=vi + 1,
-                          objects_moved=rec.objects_moved + n_rm)
-        return key, state, cov, rec, last
-
-    rec = _empty_record(v_max, v_max * (1 + r_max), k_slots)
-    if cfg.keep_frames:
-        hw = (1 + v_max * (1 + r_max), cam.height, cam.width)
-        rec = rec.replace(frame_depth=jnp.zeros(hw, jnp.float32).at[0].set(overview.depth),
-                          frame_seg=jnp.zeros(hw, jnp.int32).at[0].set(overview.seg))
-    memo = (jnp.zeros((k_slots, 6), jnp.float32), jnp.full((k_slots,), jnp.inf, jnp.float32))
-    _, _, cov, rec, _ = jax.lax.while_loop(view_cond, view_body,
-                                           (key, state, cov0, rec, memo))
-    return rec.replace(coverage0=cov0, coverage=cov, success=cov >= cfg.c_max)
+    ctx = jax.lax.while_loop(more_views, viewpoint, start(ep))
+    return ctx.rec.replace(coverage=ctx.cov, success=ctx.cov >= cfg.c_max)

@@ -3,14 +3,17 @@
 Each ``score_fn(views (B, 6)) -> (B,)`` is built for ONE belief of ONE scene at one decision
 (Alg. 2 line 7) and handed to ``gmm_mpc``; higher is better.
 
+Each is a module-level builder ``fn(scorer, variables, scene, state, roi_mask) -> score_fn`` in
+``SCORE_FUNCTIONS``; a method's entry (methods.py) names one with its ``MethodConfig``.
+
 * "roi" / "scene": the learned nets. The 3D-CNN trunk runs once per decision on (S^t, S_ROI)
   (``predict.viewpoint_scorer``) and every candidate goes through the small head only.
 * "ig": classic volumetric information gain -- the number of distinct unknown ROI voxels a
-  candidate would see, by marching its camera rays (a low-resolution camera, ``ig_cam``)
+  candidate would see, by marching its camera rays (a low-resolution camera, the method's ``score_cam``)
   through the current labels: free voxels let a ray pass; unknown, occupied and outside-the-
   interior voxels (walls) stop it; an unknown ROI voxel where a ray stops counts. No learning.
 * "oracle": the true ROI coverage after the candidate's observation, by rendering the real scene
-  with the simulator (low-resolution ``oracle_cam``) and integrating into a copy of the belief.
+  with the simulator (low-resolution ``score_cam``) and integrating into a copy of the belief.
   It knows the hidden geometry, so it is an upper bound for viewpoint choice, not a method.
 * "random": a constant score, so GMM-MPC returns its first feasible uniform sample -- a random
   feasible viewpoint (a floor for the others).
@@ -19,6 +22,7 @@ Each ``score_fn(views (B, 6)) -> (B,)`` is built for ONE belief of ONE scene at 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -28,32 +32,41 @@ from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.geometry.primitives import slab_intersect
 from lgas_jax._src.geometry.camera import camera_rays
 from lgas_jax._src.models.predict import viewpoint_scorer
+from lgas_jax._src.planning.config import MethodConfig
 from lgas_jax._src.sensing.voxels import FREE, UNKNOWN, VoxelState, coverage, integrate
 
-SCORER_KINDS = ("roi", "scene", "ig", "oracle", "random")
 
 
 @struct.dataclass
 class Scorer:
-    """Static description of a viewpoint scorer: kind (SCORER_KINDS) and, for "roi"/"scene",
-    the flax module (its variables travel as a traced argument, never baked into the program)."""
+    """One entry of an episode's table of planners (static): the score-function builder ``fn``
+    (``SCORE_FUNCTIONS`` or a registered method's own), its flax module ``net`` (None for the
+    unlearned ones; its variables travel as a traced argument, never baked into the program)
+    and the method's ``MethodConfig``. ``fn(scorer, variables, scene, state, roi_mask)`` returns
+    ``score_fn(views (B, 6)) -> (B,)``."""
 
-    kind: str = struct.field(pytree_node=False, default="roi")
+    fn: Callable = struct.field(pytree_node=False, default=None)
     net: object = struct.field(pytree_node=False, default=None)
+    config: MethodConfig = struct.field(pytree_node=False, default_factory=MethodConfig)
 
     def __post_init__(self):
-        if self.kind not in SCORER_KINDS:
-            raise ValueError(f"Scorer.kind must be one of {SCORER_KINDS}, got {self.kind!r}")
-        if (self.kind in ("roi", "scene")) != (self.net is not None):
-            raise ValueError(f"Scorer {self.kind!r}: a net is needed exactly for 'roi'/'scene'")
-        if self.net is not None and bool(getattr(self.net, "use_roi", None)) != (
-                self.kind == "roi"):
-            raise ValueError(f"Scorer {self.kind!r} got a {type(self.net).__name__}: 'roi' needs "
+        if not callable(self.fn):
+            raise ValueError(f"Scorer.fn must be a score-function builder, got {self.fn!r}")
+        need = getattr(self.fn, "net_kind", None)  # set on the learned builders below
+        if (need is not None) != (self.net is not None):
+            raise ValueError(f"Scorer {getattr(self.fn, '__name__', self.fn)}: a net is needed "
+                             "exactly for the learned scorers")
+        if need is not None and bool(getattr(self.net, "use_roi", None)) != (need == "roi"):
+            raise ValueError(f"Scorer {need!r} got a {type(self.net).__name__}: 'roi' needs "
                              "an ROIScoreNet, 'scene' a ScoreNet")
 
     @property
     def learned(self) -> bool:
         return self.net is not None
+
+    def mpc(self, cfg):
+        """The GMM-MPC budget of this planner: its method's, else the episode's."""
+        return cfg.mpc if self.config.mpc is None else self.config.mpc
 
 
 def ig_gain(views, state: VoxelState, roi_mask, cam, step: float = 0.5):
@@ -111,19 +124,46 @@ def oracle_coverage(views, scene, state: VoxelState, roi_mask, cam):
     return jax.vmap(one)(views)
 
 
-def make_score_fn(scorer: Scorer, variables, scene, state: VoxelState, roi_mask, cfg):
+def roi_net_score(scorer: Scorer, variables, scene, state: VoxelState, roi_mask):
+    """ROI-ScoreNet (paper §III-D, eq. 2): the trunk on (S^t, S_ROI) once, candidates through
+    the head."""
+    return viewpoint_scorer(scorer.net, variables, state, roi_mask,
+                            trunk_dtype=scorer.config.trunk_dtype)
+
+
+def scene_net_score(scorer: Scorer, variables, scene, state: VoxelState, roi_mask):
+    """Whole-scene ScoreNet (paper §V baseline S-*): the trunk on S^t alone."""
+    return viewpoint_scorer(scorer.net, variables, state, trunk_dtype=scorer.config.trunk_dtype)
+
+
+def ig_score(scorer: Scorer, variables, scene, state: VoxelState, roi_mask):
+    """Volumetric information gain (``ig_gain``) with the method's camera and step."""
+    return lambda v: ig_gain(v, state, roi_mask, scorer.config.score_cam, scorer.config.ig_step)
+
+
+def oracle_score(scorer: Scorer, variables, scene, state: VoxelState, roi_mask):
+    """True coverage from the simulator (``oracle_coverage``): an upper bound."""
+    return lambda v: oracle_coverage(v, scene, state, roi_mask, scorer.config.score_cam)
+
+
+def random_score(scorer: Scorer, variables, scene, state: VoxelState, roi_mask):
+    """A constant: GMM-MPC returns its first feasible uniform sample (a floor)."""
+    return lambda v: jnp.zeros(v.shape[0], jnp.float32)
+
+
+roi_net_score.net_kind = "roi"
+scene_net_score.net_kind = "scene"
+
+# The built-in score functions by name, as MJX's collision table keys its functions by type:
+# a method names its builder here (or brings its own), nothing branches on a kind.
+SCORE_FUNCTIONS = {"roi": roi_net_score, "scene": scene_net_score, "ig": ig_score,
+                   "oracle": oracle_score, "random": random_score}
+
+
+def make_score_fn(scorer: Scorer, variables, scene, state: VoxelState, roi_mask):
     """``score_fn(views (B, 6)) -> (B,)`` for one decision (see the module doc).
 
-    variables: the net's {"params", "batch_stats"} (ignored by the other kinds); scene: the
-    scene as it stands when planning (all objects in place); cfg: SensingConfig.
+    variables: the net's {"params", "batch_stats"} (ignored by the unlearned scorers); scene:
+    the scene as it stands when planning (all objects in place).
     """
-    if scorer.kind == "roi":
-        return viewpoint_scorer(scorer.net, variables, state, roi_mask,
-                                trunk_dtype=cfg.trunk_dtype)
-    if scorer.kind == "scene":
-        return viewpoint_scorer(scorer.net, variables, state, trunk_dtype=cfg.trunk_dtype)
-    if scorer.kind == "ig":
-        return lambda v: ig_gain(v, state, roi_mask, cfg.ig_cam, cfg.ig_step)
-    if scorer.kind == "oracle":
-        return lambda v: oracle_coverage(v, scene, state, roi_mask, cfg.oracle_cam)
-    return lambda v: jnp.zeros(v.shape[0], jnp.float32)
+    return scorer.fn(scorer, variables, scene, state, roi_mask)

@@ -45,7 +45,8 @@ from lgas_jax._src.language.labels import labels_vocabulary
 from lgas_jax._src.models.predict import grid_mismatch
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.planning.episode import futile_removals, plan_viewpoint
-from lgas_jax._src.planning.scorers import Scorer
+from lgas_jax._src.planning.methods import default_config
+from lgas_jax._src.planning.scorers import SCORE_FUNCTIONS, Scorer
 from lgas_jax._src.robot import detections as det_lib
 from lgas_jax._src.robot.frames import Frame, Intrinsics, SessionError, check_frame
 from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate_rt
@@ -171,7 +172,9 @@ class SensingSession:
         why = grid_mismatch(net, cfg.grid)
         if why is not None:
             raise SessionError(f"ROIScoreNet: {why}: pass a SensingConfig with the net's grid")
-        return Scorer(kind="roi", net=net), variables
+        # the registry's "ours" planner: its score function and its own settings
+        scorer = Scorer(fn=SCORE_FUNCTIONS["roi"], net=net, config=default_config("ours"))
+        return scorer, variables
 
     # ---- what the session holds ------------------------------------------------------------
     @property

@@ -76,7 +76,7 @@ monitoring.register_event_listener(_on_event)
 monitoring.register_event_duration_secs_listener(_on_duration)
 
 _COUNTERS = ("xla_requests", "xla_hits", "programs_loaded", "programs_exported",
-             "programs_not_exported")
+             "programs_not_exported", "episode_programs")
 _SECONDS = ("xla_seconds", "xla_load_seconds", "programs_load_seconds", "programs_trace_seconds")
 
 
@@ -92,6 +92,11 @@ def counts(since: dict | None = None) -> dict:
     with _COUNTS_LOCK:
         return ({k: int(_COUNTS[k]) - since.get(k, 0) for k in _COUNTERS}
                 | {k: round(float(_COUNTS[k]) - since.get(k, 0.0), 3) for k in _SECONDS})
+
+
+def note_episode_program() -> None:
+    """Count one episode program compiled (evaluation/runner.py), for ``counts()``."""
+    _count("episode_programs")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -40,9 +40,10 @@ def add_args(p) -> None:
                    help="a random scene from this seed instead of the embedded default scene")
     p.add_argument("--out", default="out/demo", help="output folder (default: out/demo)")
     p.add_argument("--seed", type=int, default=0, help="planner random seed (default: 0)")
+    from lgas_jax._src.planning.methods import help_lines
+
     p.add_argument("--method", default="ours",
-                   help="sensing method: ours (ROI-ScoreNet + blocking score, the paper's), "
-                        "RS-RB, RS-NB, S-VB, S-NB, IG, Oracle, Random (default: ours)")
+                   help=f"sensing method (default: ours): {help_lines()}")
     p.add_argument("--width", type=int, default=320, help="camera width in pixels (320)")
     p.add_argument("--height", type=int, default=180, help="camera height in pixels (180)")
     options.add_robot_time(p)
@@ -172,7 +173,7 @@ def _run(args, stack) -> int:
     _say(f"  ROI box x {box[0, 0]:.2f}..{box[1, 0]:.2f}, y {box[0, 1]:.2f}..{box[1, 1]:.2f}, "
          f"z {box[0, 2]:.2f}..{box[1, 2]:.2f} m: {roi.num_voxels} voxels "
          f"({100 * roi.num_voxels / max(interior, 1):.0f}% of the interior)")
-    m = cfg.mpc if method.net_kind else cfg.cheap_mpc
+    m = method.default_config.mpc or cfg.mpc
     _say(f"planning: {method.name} ({method.description}); GMM-MPC {m.num_components} "
          f"components, {m.budget} candidates per viewpoint; c_max {cfg.c_max:.0%}, at most "
          f"{cfg.max_views} viewpoints")

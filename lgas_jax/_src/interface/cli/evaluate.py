@@ -28,8 +28,8 @@ def add_args(p) -> None:
     are sharded over the batch)."""
     p.add_argument("--n-scenes", type=int, default=100, help="seeded scenes (default: 100)")
     p.add_argument("--methods", default="all",
-                   help=f"comma-separated registry names, 'all' or 'paper' "
-                        f"({', '.join(methods_lib.METHODS)})")
+                   help=f"comma-separated registry names, 'all' or 'paper' (one compiled "
+                        f"episode program runs them all): {methods_lib.help_lines()}")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--out", default="results",
                    help="output folder (default: results); episodes are journaled there as "
@@ -87,15 +87,11 @@ def config_from_args(args) -> SensingConfig:
     if args.preset == "smoke":
         cfg = SensingConfig(cam=CameraConfig(width=160, height=90),
                             mpc=MPCConfig(num_uniform=300, iterations=3, num_samples=150,
-                                          num_elites=50),
-                            cheap_mpc=CHEAP_MPC.replace(num_uniform=48, num_samples=24,
-                                                        num_elites=12))
+                                          num_elites=50))
     else:
         cfg = SensingConfig()
     if args.c_max is not None:
         cfg = cfg.replace(c_max=args.c_max)
-    if getattr(args, "trunk_dtype", "float32") != "float32":
-        cfg = cfg.replace(trunk_dtype=args.trunk_dtype)
     if args.empty_s0:
         cfg = cfg.replace(integrate_overview=False)
     if args.staging is not None:
@@ -125,12 +121,29 @@ def xla_options_from_args(items) -> dict:
     return out
 
 
-def _methods_from_args(text: str):
+# the smoke preset's budget of the methods that bring their own (IG, Oracle, Random)
+SMOKE_OWN_MPC = CHEAP_MPC.replace(num_uniform=48, num_samples=24, num_elites=12)
+
+
+def methods_from_args(args) -> list:
+    """The registry entries --methods names, with the preset's and --trunk-dtype's settings."""
+    text = args.methods
     if text == "all":
-        return None
-    if text == "paper":
-        return [n for n, m in methods_lib.METHODS.items() if m.paper]
-    return [s.strip() for s in text.split(",") if s.strip()]
+        names = list(methods_lib.METHODS)
+    elif text == "paper":
+        names = [n for n, m in methods_lib.METHODS.items() if m.paper]
+    else:
+        names = [s.strip() for s in text.split(",") if s.strip()]
+    out = []
+    for name in names:
+        m = methods_lib.get_method(name)
+        over = {}
+        if args.preset == "smoke" and m.default_config.mpc is not None:
+            over["mpc"] = SMOKE_OWN_MPC
+        if m.net_kind and getattr(args, "trunk_dtype", "float32") != "float32":
+            over["trunk_dtype"] = args.trunk_dtype
+        out.append(methods_lib.load(m, over))
+    return out
 
 
 def cmd_evaluate(args, command: str | None = None) -> int:
@@ -144,7 +157,7 @@ def cmd_evaluate(args, command: str | None = None) -> int:
     if command is None:
         command = shlex.join(["lgas"] + sys.argv[1:])
     res, paths = evaluate_into(
-        args.out, jax.random.PRNGKey(args.seed), args.n_scenes, _methods_from_args(args.methods),
+        args.out, jax.random.PRNGKey(args.seed), args.n_scenes, methods_from_args(args),
         restart=getattr(args, "restart", False), command=command,
         settings=dict(seed=args.seed, preset=args.preset, devices=args.devices),
         log=lambda m: print(f"lgas evaluate: {m}", file=sys.stderr, flush=True),

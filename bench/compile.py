@@ -51,15 +51,15 @@ def main():
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     boxes = jnp.stack([t.roi.box for t in tasks])
     masks = jnp.stack([jnp.asarray(t.roi.mask) for t in tasks])
-    nets_of = {m.name: methods_lib.resolve_scorer(m, None, cfg.grid) for m in chosen}
-    programs = len({m.scorer for m in chosen})
+    table = methods_lib.method_table(chosen, None, cfg.grid)
+    programs = 1  # the methods of a run share one episode program (its planners a switch)
     runs = []
     for spec in args.workers.split(","):
         w, given = int(spec.rstrip("g")), spec.endswith("g")
         runner._COMPILED.clear()
         jax.clear_caches()
         t0 = time.perf_counter()
-        sec = ev._start_precompile(chosen, nets_of, scenes, keys, boxes, masks, cfg, batch,
+        sec = ev._start_precompile(chosen, table, scenes, keys, boxes, masks, cfg, batch,
                                    None, w or None, longest_first=not given)()
         runs.append(dict(workers=w or min(programs, os.cpu_count() or 1),
                          order="methods" if given else "longest_first",

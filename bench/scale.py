@@ -128,14 +128,14 @@ def bench_evaluate(n_dev: int, args, pool) -> dict:
 
     cfg, (keys, scenes, boxes, masks) = pool
     method = methods_lib.get_method(args.eval_method)
-    scorer, variables = methods_lib.resolve_scorer(method, None, cfg.grid, allow_untrained=True)
+    table = methods_lib.method_table([method], None, cfg.grid, allow_untrained=True)
     mesh = distributed.make_mesh(n_dev)
     n = args.eval_batch * n_dev
     sub = jax.tree_util.tree_map(lambda x: x[:n], (keys, scenes, boxes, masks))
-    args_ = episode_args(*sub, variables, method.policy)
-    axes = (0, 0, 0, 0, None, None)  # keys, scenes, ROI boxes, ROI masks | weights, policy
+    args_ = episode_args(*sub, table.variables, table.index[method.name])
+    axes = (0, 0, 0, 0, None, None)  # keys, scenes, ROI boxes, ROI masks | weights, method
     placed = distributed.place(args_, mesh, axes)
-    fn = distributed.sharded_vmap(sensing_episode, mesh, axes, scorer=scorer, cfg=cfg)
+    fn = distributed.sharded_vmap(sensing_episode, mesh, axes, scorers=table.scorers, cfg=cfg)
     t0 = time.perf_counter()
     exe = fn.lower(*placed).compile()
     compile_s = time.perf_counter() - t0

@@ -39,14 +39,15 @@ def run(method_name, cfg, scenes, tasks, keys, log_prefix, limit=None, log=True)
     from lgas_jax._src.planning import methods as methods_lib
 
     m = methods_lib.get_method(method_name)
-    scorer, variables = methods_lib.resolve_scorer(m, None, cfg.grid, False)
+    table = methods_lib.method_table([m], None, cfg.grid)
     rows = []
     n = len(tasks) if limit is None else min(limit, len(tasks))
     for i in range(n):
         sc = jax.tree_util.tree_map(lambda x: x[i], scenes)
         t = tasks[i]
-        args = episode_args(keys[i], sc, t.roi.box, t.roi.mask, variables, m.policy)
-        exe, compile_s = compiled_episode(False, scorer, cfg, args)
+        args = episode_args(keys[i], sc, t.roi.box, t.roi.mask, table.variables,
+                            table.index[m.name])
+        exe, compile_s = compiled_episode(False, table.scorers, cfg, args)
         t0 = time.perf_counter()
         rec = jax.block_until_ready(exe(*args))
         steps = np.asarray(rec.step_coverage)[: int(rec.n_steps)]

@@ -1,10 +1,16 @@
 """One language-guided active-sensing episode (paper §III-F, Alg. 2), as one pure JAX function.
 
-``sensing_episode`` runs Alg. 2 lines 6-19 for ONE scene inside jit: an outer ``while_loop``
-over planned viewpoints, an inner one over the removal phase at each viewpoint. It returns a
-fixed-size ``EpisodeRecord`` (never images); ``jax.vmap`` batches it over scenes (evaluate.py).
-runner.py is the Python edge: the compiled programs and ``run_episode`` (prompt -> ROI,
-§III-B, the jitted core, timing, robot time, the images the user sees).
+``sensing_episode`` runs Alg. 2 lines 6-19 for ONE scene inside jit, as MJX's solver runs its
+iterations: a ``Context`` pytree (named fields) is the carry of an outer ``while_loop`` over
+planned viewpoints and an inner one over the removal phase at each viewpoint, and each loop
+body calls module-level stages: ``choose_viewpoint`` (line 7), ``take_out`` (lines 12-13),
+``observe`` (lines 8, 14), ``choose_removal`` (lines 9, 15), ``restore`` (line 17); ``start``
+is lines 1-3. What the episode reads and never changes is one ``Inputs`` pytree. The method is
+data (``MethodIndex``): its planner is a branch of a ``lax.switch`` over the run's table of
+scorers, its removal policy an index, so every method of a run shares one compiled program.
+It returns a fixed-size ``EpisodeRecord`` (never images); ``jax.vmap`` batches it over scenes
+(evaluate.py). runner.py is the Python edge: the compiled programs and ``run_episode`` (prompt
+-> ROI, §III-B, the jitted core, timing, robot time, the images the user sees).
 
 Choices Alg. 2 leaves open (documented once):
 

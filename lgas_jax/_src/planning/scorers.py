@@ -21,6 +21,7 @@ Each is a module-level builder ``fn(scorer, variables, scene, state, roi_mask) -
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import Callable
 
@@ -60,6 +61,12 @@ class Scorer:
             raise ValueError(f"Scorer {need!r} got a {type(self.net).__name__}: 'roi' needs "
                              "an ROIScoreNet, 'scene' a ScoreNet")
 
+    def __repr__(self):
+        # the disk cache of lowered programs keys a program by the repr of its static
+        # arguments (runtime/program_cache.py): a function's default repr holds its address,
+        # another in every process, so it is named by where it is defined and its code
+        return f"Scorer(fn={_function_name(self.fn)}, net={self.net!r}, config={self.config!r})"
+
     @property
     def learned(self) -> bool:
         return self.net is not None
@@ -67,6 +74,15 @@ class Scorer:
     def mpc(self, cfg):
         """The GMM-MPC budget of this planner: its method's, else the episode's."""
         return cfg.mpc if self.config.mpc is None else self.config.mpc
+
+
+def _function_name(fn) -> str:
+    """``module.qualname`` of ``fn`` and a digest of its code (two lambdas of one module differ
+    there; what a closure holds does not show: a builder's settings belong in its config)."""
+    code = getattr(fn, "__code__", None)
+    digest = "" if code is None else hashlib.sha256(
+        code.co_code + repr((code.co_consts, code.co_names)).encode()).hexdigest()[:16]
+    return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}:{digest}"
 
 
 def ig_gain(views, state: VoxelState, roi_mask, cam, step: float = 0.5):

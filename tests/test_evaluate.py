@@ -260,6 +260,18 @@ def test_cli_arguments():
     assert (paper.cam.width, paper.cam.height, paper.mpc.budget) == (320, 180, 3500)
     s = config_from_args(_args(["--preset", "smoke", "--width", "64"]))
     assert (s.cam.width, s.cam.height) == (64, 90) and s.mpc.budget < 3500
+    # the methods' own settings: the smoke preset shrinks the budgets IG, Oracle and Random
+    # bring, --trunk-dtype reaches the learned ones only
+    from lgas_jax._src.interface.cli.evaluate import SMOKE_OWN_MPC, methods_from_args
+    from lgas_jax._src.planning.config import CHEAP_MPC
+
+    got = {m.name: m.default_config for m in methods_from_args(
+        _args(["--preset", "smoke", "--methods", "ours,IG", "--trunk-dtype", "bfloat16"]))}
+    assert got["IG"].mpc == SMOKE_OWN_MPC and got["IG"].trunk_dtype == "float32"
+    assert got["ours"].mpc is None and got["ours"].trunk_dtype == "bfloat16"
+    paper = {m.name: m.default_config for m in methods_from_args(_args(["--methods", "paper"]))}
+    assert set(paper) == {"ours", "RS-RB", "RS-NB", "S-VB", "S-NB"}
+    assert methods_from_args(_args(["--methods", "Oracle"]))[0].default_config.mpc == CHEAP_MPC
 
 
 @pytest.mark.slow

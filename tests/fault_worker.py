@@ -73,7 +73,7 @@ def evaluate(out: str) -> None:
     import jax
 
     from lgas_jax._src.evaluation.evaluate import evaluate_into
-    from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+    from lgas_jax._src.arm.robot_time import RobotTimeModel
 
     cfg = small_sensing_config()
     print("WORK", flush=True)

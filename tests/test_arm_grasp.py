@@ -1,5 +1,5 @@
 """Grasp feasibility (arm/grasp.py) against MuJoCo and NumPy references, the removal heap's
-grasp mask, and robot time from planned motions (evaluation/robot_time.py)."""
+grasp mask, and robot time from planned motions (arm/robot_time.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 from lgas_jax._src.arm.grasp import (POS_TOL, GraspConfig, grasp_candidates, grasp_choice,
                                      grasp_poses, graspable, half_extent, tcp_forward)
 from lgas_jax._src.arm.gripper import GRIPPER_NAMES, gripper
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel, robot_seconds
 from lgas_jax._src.planning.removal import FrameObjects, candidates, select_object
 from lgas_jax._src.scene import arm_model, catalog
 from lgas_jax._src.scene.mjcf import scene_to_mjcf

@@ -23,7 +23,7 @@ from test_pipeline import CFG, TINY, small  # noqa: E402  (tests/ is on sys.path
 
 RANDOM = small("Random")
 
-from lgas_jax._src.evaluation.robot_time import RobotTimeModel  # noqa: E402
+from lgas_jax._src.arm.robot_time import RobotTimeModel  # noqa: E402
 
 # robot time from straight joint segments: these tests check the episodes, not the planner
 FAST_ROBOT = RobotTimeModel(plan_motions=False)
@@ -156,7 +156,7 @@ def test_robot_time_workers_start_from_a_script_without_a_main_guard(tmp_path):
 
     script = tmp_path / "no_guard.py"
     script.write_text("import os\n"
-                      "from lgas_jax._src.evaluation.robot_pool import RobotTimePool\n"
+                      "from lgas_jax._src.arm.robot_pool import RobotTimePool\n"
                       "with RobotTimePool(workers=1) as pool:\n"
                       "    child = pool._pool.apply(os.getpid)\n"
                       "print('child', child != os.getpid(), os.environ.get('JAX_PLATFORMS'))\n")

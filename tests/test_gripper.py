@@ -130,7 +130,7 @@ def test_seeded_episodes_count_refusals_and_place_every_removal(name):
     import numpy as np
 
     import lgas_jax as lg
-    from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+    from lgas_jax._src.arm.robot_time import RobotTimeModel
     from lgas_jax._src.planning.config import SensingConfig
     from lgas_jax._src.scene.physics import settle_mujoco
 

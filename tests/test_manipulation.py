@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import lgas_jax as lg
-from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+from lgas_jax._src.arm.robot_time import RobotTimeModel
 from lgas_jax._src.evaluation.runner import run_episode
 from lgas_jax._src.interface.cli import main as cli_main
 from lgas_jax._src.interface.cli.errors import UsageError

@@ -24,7 +24,7 @@ from lgas_jax._src.planning.removal import FrameObjects, select_object
 from lgas_jax._src.sensing.render import render
 from lgas_jax._src.sensing.voxels import FREE, OCCUPIED, UNKNOWN
 
-from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+from lgas_jax._src.arm.robot_time import RobotTimeModel
 
 # robot time from straight joint segments: these tests check the episodes, not the planner
 FAST_ROBOT = RobotTimeModel(plan_motions=False)

@@ -29,7 +29,7 @@ from lgas_jax._src.scene.scene import make_scene, side_table
 from lgas_jax._src.sensing.labels import FREE
 from lgas_jax._src.sensing.views import initial_viewpoint
 
-from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+from lgas_jax._src.arm.robot_time import RobotTimeModel
 
 # robot time from straight joint segments: these tests check the episodes, not the planner
 FAST_ROBOT = RobotTimeModel(plan_motions=False)

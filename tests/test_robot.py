@@ -25,7 +25,7 @@ from lgas_jax._src.robot.recording import (RecordingError, load_recording, recor
                                            replay, replay_mismatches, save_recording)
 from lgas_jax._src.robot.session import SensingSession
 
-from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+from lgas_jax._src.arm.robot_time import RobotTimeModel
 
 # robot time from straight joint segments: these tests check the episodes, not the planner
 FAST_ROBOT = RobotTimeModel(plan_motions=False)

@@ -31,8 +31,8 @@ from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import journal as journal_lib, report
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.evaluation.result import result_from_record
-from lgas_jax._src.evaluation.robot_pool import RobotTimePool
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
+from lgas_jax._src.arm.robot_pool import RobotTimePool
+from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_options,
                                            compiled_episode, episode_args, ground_prompt,
                                            precompile_count, start_precompile)

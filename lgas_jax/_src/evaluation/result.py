@@ -14,7 +14,7 @@ import numpy as np
 
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.planning.config import SensingConfig
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, episode_robot_seconds
+from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel, episode_robot_seconds
 from lgas_jax._src.scene.gripper import REFUSAL_REASONS
 from lgas_jax._src.scene.scene import Scene
 

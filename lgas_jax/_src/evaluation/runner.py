@@ -21,7 +21,7 @@ from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.planning.episode import MethodIndex, sensing_episode
 from lgas_jax._src.evaluation.result import EpisodeResult, episode_images, result_from_record
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel
+from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.runtime import program_cache
 from lgas_jax._src.scene.scene import Scene
 from lgas_jax._src.sensing.views import initial_viewpoint

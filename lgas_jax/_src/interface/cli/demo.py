@@ -123,7 +123,7 @@ def _run(args, stack) -> int:
 
     from lgas_jax._src.interface.plots import episode as plots
     from lgas_jax._src.evaluation.result import episode_belief
-    from lgas_jax._src.evaluation.robot_pool import RobotTimePool
+    from lgas_jax._src.arm.robot_pool import RobotTimePool
     from lgas_jax._src.interface.glb import export_glb
     from lgas_jax._src.runtime.fileio import atomic_write_json
     from lgas_jax._src.evaluation.runner import run_episode

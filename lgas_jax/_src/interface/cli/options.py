@@ -70,7 +70,7 @@ def add_manipulation(p):
 
 def robot_from_args(args):
     """The RobotTimeModel that ``--robot-time`` selects (planned when the flag is absent)."""
-    from lgas_jax._src.evaluation.robot_time import RobotTimeModel
+    from lgas_jax._src.arm.robot_time import RobotTimeModel
 
     return RobotTimeModel(plan_motions=getattr(args, "robot_time", "planned") == "planned")
 

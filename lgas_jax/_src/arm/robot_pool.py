@@ -25,7 +25,7 @@ import types
 import jax
 import numpy as np
 
-from lgas_jax._src.evaluation.robot_time import (ROBOT, RobotTimeModel, episode_motions,
+from lgas_jax._src.arm.robot_time import (ROBOT, RobotTimeModel, episode_motions,
                                                  episode_robot_seconds, robot_seconds)
 
 

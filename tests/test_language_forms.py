@@ -20,7 +20,7 @@ from lgas_jax._src.robot.session import SensingSession
 from lgas_jax._src.scene import catalog
 from lgas_jax._src.scene.scene import make_scene, sample_scenes
 from lgas_jax._src.sensing.voxels import GridConfig
-from lgas_jax._src.evaluation.runner import ground_prompt
+from lgas_jax._src.language.roi import ground_prompt
 from lgas_jax._src.geometry.camera import CameraConfig
 
 BACKENDS = ("spacy", "rules")

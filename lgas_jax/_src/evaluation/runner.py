@@ -15,8 +15,8 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from lgas_jax._src.language.roi import ground_prompt
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.planning.config import SensingConfig
 from lgas_jax._src.planning.episode import MethodIndex, sensing_episode
@@ -211,21 +211,6 @@ def check_one_scene(scene) -> None:
     if scene.batch_shape:
         raise ValueError(f"expected ONE scene, got a batch of shape {scene.batch_shape}; index "
                          "it (scenes[i]) or use evaluate() for batches")
-
-
-def ground_prompt(prompt, scene, grid, backend: str = "auto", after=None):
-    """(Roi, Command or None) of a prompt (str) or a ready Roi (paper §III-B); after: the
-    previous prompt's Roi (or EpisodeResult), which a follow-up refers back to."""
-    from lgas_jax._src.language import Roi
-    from lgas_jax._src.language.roi import prompt_roi
-
-    if isinstance(prompt, Roi):
-        if tuple(np.shape(prompt.mask)) != grid.shape:
-            raise ValueError(f"the Roi mask has shape {np.shape(prompt.mask)}, the grid "
-                             f"{grid.shape}")
-        return prompt, None
-    after = getattr(after, "roi", after)  # an EpisodeResult gives its Roi
-    return prompt_roi(prompt, scene, grid, backend=backend, after=after)
 
 
 def run_episode(key, scene: Scene, prompt, method: str = "ours", *,

@@ -287,3 +287,15 @@ def prompt_roi(text, scene, grid: GridConfig | None = None, *, backend: str = "a
     kind, anchors, directions = ground_request(objs, cmd, after, example)
     roi = roi_region(scene, kind, anchors, directions, grid, offset)
     return (combine(after, roi) if cmd.additive and after is not None else roi), cmd
+
+
+def ground_prompt(prompt, scene, grid, backend: str = "auto", after=None):
+    """(Roi, Command or None) of a prompt (str) or a ready Roi (paper §III-B); after: the
+    previous prompt's Roi (or an EpisodeResult: its ``roi``), which a follow-up refers to."""
+    if isinstance(prompt, Roi):
+        if tuple(np.shape(prompt.mask)) != grid.shape:
+            raise ValueError(f"the Roi mask has shape {np.shape(prompt.mask)}, the grid "
+                             f"{grid.shape}")
+        return prompt, None
+    after = getattr(after, "roi", after)  # an EpisodeResult gives its Roi
+    return prompt_roi(prompt, scene, grid, backend=backend, after=after)

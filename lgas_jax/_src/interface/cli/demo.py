@@ -127,7 +127,7 @@ def _run(args, stack) -> int:
     from lgas_jax._src.interface.glb import export_glb
     from lgas_jax._src.runtime.fileio import atomic_write_json
     from lgas_jax._src.evaluation.runner import run_episode
-    from lgas_jax._src.evaluation.runner import ground_prompt
+    from lgas_jax._src.language.roi import ground_prompt
     from lgas_jax._src.sensing.render import render
     from lgas_jax._src.sensing.views import initial_viewpoint
     from lgas_jax._src.sensing.voxels import interior_mask

@@ -26,3 +26,13 @@ def test_readme_lists_the_api():
 def test_every_readme_name_is_public():
     missing = sorted(n for n in _readme_names() if not hasattr(lg, n))
     assert not missing, f"README lists names lgas_jax does not have: {missing}"
+
+
+def test_all_names_the_public_api():
+    """``__all__`` is the package's public names: README's are in it, so is every public name
+    the package imports, each once, sorted."""
+    public = set(lg.__all__)
+    assert _readme_names() - {"evaluate_into"} <= public | {"lg"}
+    imported = {n for n in vars(lg) if not n.startswith("_")} - {"annotations"}
+    assert imported <= public, sorted(imported - public)
+    assert len(lg.__all__) == len(public) and lg.__all__ == sorted(lg.__all__, key=str.lower)

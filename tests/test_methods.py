@@ -88,7 +88,8 @@ def test_toy_method_through_run_episode_and_evaluate(toy):
 
 @pytest.mark.slow
 def test_all_methods_one_program():
-    """Every registered method of a run (5 distinct planners) in one compiled program."""
+    """Every registered method of a run (5 distinct planners) in one compiled program, with
+    the episodes each method gives alone."""
     nets = {}
     for i, kind in enumerate(("roi", "scene")):
         net = make_net(kind, TINY)
@@ -98,3 +99,10 @@ def test_all_methods_one_program():
                    nets=nets, batch_size=1, progress=False, robot=FAST_ROBOT, robot_workers=0)
     assert program_cache.counts(since=before)["episode_programs"] == 1
     assert {r["method"] for r in res.rows} == set(methods_lib.METHODS)
+    # each method's episodes there equal those of its own one-planner program
+    strip = lambda e: {k: v for k, v in e.items() if k not in WALL}  # noqa: E731
+    for name in methods_lib.METHODS:
+        alone = evaluate(jax.random.PRNGKey(3), 1, [small(name)], cfg=CFG, nets=nets,
+                         batch_size=1, progress=False, robot=FAST_ROBOT, robot_workers=0)
+        assert [strip(e) for e in alone.episodes] == [
+            strip(e) for e in res.episodes if e["method"] == name], name

@@ -88,7 +88,7 @@ def test_toy_method_through_run_episode_and_evaluate(toy):
 
 @pytest.mark.slow
 def test_all_methods_one_program():
-    """Every registered method of a run (5 distinct planners) in one compiled program, with
+    """Every registered method of a run (a planner per distinct scorer) in one program, with
     the episodes each method gives alone."""
     nets = {}
     for i, kind in enumerate(("roi", "scene")):

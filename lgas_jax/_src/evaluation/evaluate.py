@@ -27,7 +27,6 @@ import numpy as np
 from lgas_jax._src.runtime import distributed, fileio, program_cache
 from lgas_jax._src.sensing import voxels
 from lgas_jax._src.language import PromptError, make_prompt, roi_for
-from lgas_jax._src.language.roi import ground_prompt
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import journal as journal_lib, report
 from lgas_jax._src.planning.config import SensingConfig
@@ -37,6 +36,7 @@ from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_options,
                                            compiled_episode, episode_args,
                                            precompile_count, start_precompile)
+from lgas_jax._src.language.roi import ground_prompt
 from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
 from lgas_jax._src.sensing.views import initial_viewpoint
 

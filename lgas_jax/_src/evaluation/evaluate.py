@@ -36,9 +36,9 @@ from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel
 from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_options,
                                            compiled_episode, episode_args,
                                            precompile_count, start_precompile)
-from lgas_jax._src.language.roi import ground_prompt
 from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
 from lgas_jax._src.sensing.views import initial_viewpoint
+from lgas_jax._src.language.roi import ground_prompt
 
 TIMINGS = ("batched", "episode")
 # Scenes per vmapped call when none is given. A vmapped episode runs until its slowest scene

@@ -54,6 +54,23 @@ def test_registry_entries_and_overrides(toy):
     assert [idx[n][1] for n in ("ours", "RS-RB", "RS-NB")] == [0, 1, 2]
 
 
+def test_scorer_repr_is_the_same_in_every_process():
+    """The disk cache of lowered programs keys by the static arguments' repr: a builder is
+    named by its code, never by an address (two copies of one code name alike, other code
+    another name)."""
+    from lgas_jax._src.planning.scorers import Scorer
+
+    def builder(body):
+        ns = {}
+        exec(f"def toy(s, v, sc, st, r):\n    return lambda x: {body}", ns)
+        return ns["toy"]
+
+    a, b, c = builder("x"), builder("x"), builder("-x")
+    assert a.__code__ is not b.__code__
+    assert repr(Scorer(fn=a)) == repr(Scorer(fn=b)) != repr(Scorer(fn=c))
+    assert "0x" not in repr(Scorer(fn=a))
+
+
 def test_toy_method_through_run_episode_and_evaluate(toy):
     """The toy method through evaluate, in ONE episode program with Random (two planners in
     its switch), and through run_episode alone (a program of one planner): the same episode."""

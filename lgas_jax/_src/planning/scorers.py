@@ -80,9 +80,17 @@ def _function_name(fn) -> str:
     """``module.qualname`` of ``fn`` and a digest of its code (two lambdas of one module differ
     there; what a closure holds does not show: a builder's settings belong in its config)."""
     code = getattr(fn, "__code__", None)
-    digest = "" if code is None else hashlib.sha256(
-        code.co_code + repr((code.co_consts, code.co_names)).encode()).hexdigest()[:16]
+    digest = "" if code is None else _code_digest(code)[:16]
     return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}:{digest}"
+
+
+def _code_digest(code) -> str:
+    """sha256 of a code object's bytecode, names and constants, nested code (a lambda's)
+    by its own digest: a code object's repr holds its address."""
+    h = hashlib.sha256(code.co_code + repr(code.co_names).encode())
+    for c in code.co_consts:
+        h.update((_code_digest(c) if hasattr(c, "co_code") else repr(c)).encode())
+    return h.hexdigest()
 
 
 def ig_gain(views, state: VoxelState, roi_mask, cam, step: float = 0.5):

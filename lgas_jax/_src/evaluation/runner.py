@@ -1,9 +1,9 @@
 """The Python edge of the episode (episode.py): its compiled programs and ``run_episode``.
 
 ``compiled_episode`` compiles the (vmapped) core ahead of time and caches the executable per
-argument shapes, so timed calls never include compilation; ``start_precompile`` compiles
-several programs at once in the background (evaluate.py: every method's, while it prepares the
-scenes and prompts).
+argument shapes and table of planners (one program serves every method of a run: the method
+is an argument, ``MethodIndex``); ``start_precompile`` compiles programs in the background
+(evaluate.py: the run's, while it prepares the scenes and prompts).
 ``run_episode`` runs ONE scene from a prompt: prompt -> ROI (§III-B), the jitted core, timing,
 robot time from planned arm motions, and the images the user sees, re-rendered from the record.
 """

@@ -1,5 +1,5 @@
 """Grasp feasibility (arm/grasp.py) against MuJoCo and NumPy references, the removal heap's
-grasp mask, and robot time from planned motions (evaluation/robot_time.py)."""
+grasp mask, and robot time from planned motions (arm/robot_time.py)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 from lgas_jax._src.arm.grasp import (POS_TOL, GraspConfig, grasp_candidates, grasp_choice,
                                      grasp_poses, graspable, half_extent, tcp_forward)
 from lgas_jax._src.arm.gripper import GRIPPER_NAMES, gripper
-from lgas_jax._src.evaluation.robot_time import ROBOT, RobotTimeModel, robot_seconds
+from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel, robot_seconds
 from lgas_jax._src.planning.removal import FrameObjects, candidates, select_object
 from lgas_jax._src.scene import arm_model, catalog
 from lgas_jax._src.scene.mjcf import scene_to_mjcf
@@ -216,13 +216,13 @@ def test_episode_removes_only_graspable_objects():
 
     grid = lg.GridConfig(voxel=0.04)
     cfg = SensingConfig(c_max=0.99, max_views=2, max_removals_per_view=2, min_block_score=0.25,
-                        grid=grid, cam=lg.CameraConfig(width=40, height=24),
-                        cheap_mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16,
-                                               num_elites=8),
-                        ig_cam=lg.CameraConfig(width=16, height=9))
+                        grid=grid, cam=lg.CameraConfig(width=40, height=24))
+    ig = lg.load_method("IG", dict(mpc=lg.MPCConfig(num_uniform=32, iterations=1, num_samples=16,
+                                                    num_elites=8),
+                                   score_cam=lg.CameraConfig(width=16, height=9)))
     scene = default_scene()
     key = jax.random.PRNGKey(4)
-    res = run_episode(key, scene, "show me behind the blue cereal box", "IG", cfg=cfg, images=False)
+    res = run_episode(key, scene, "show me behind the blue cereal box", ig, cfg=cfg, images=False)
     rec = res.record
     grasps = jax.jit(grasp_candidates)(jax.random.fold_in(key, 0x67726173), scene)
     removed = 0

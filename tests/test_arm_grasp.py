@@ -13,7 +13,7 @@ import pytest
 
 from lgas_jax._src.arm.grasp import (POS_TOL, GraspConfig, grasp_candidates, grasp_choice,
                                      grasp_poses, graspable, half_extent, tcp_forward)
-from lgas_jax._src.arm.gripper import GRIPPER_NAMES, gripper
+from lgas_jax._src.arm.gripper import gripper
 from lgas_jax._src.arm.robot_time import ROBOT, RobotTimeModel, robot_seconds
 from lgas_jax._src.planning.removal import FrameObjects, candidates, select_object
 from lgas_jax._src.scene import arm_model, catalog

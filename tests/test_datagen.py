@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from lgas_jax._src.data.datagen import SampleConfig, make_samples
-from lgas_jax._src.language.roi import roi_mask
 from lgas_jax._src.scene.scene import sample_scenes
 from lgas_jax._src.sensing.voxels import VoxelState, coverage, interior_mask, observe
 

@@ -80,6 +80,7 @@ def test_toy_method_through_run_episode_and_evaluate(toy):
     key = jax.random.PRNGKey(11)
     before = program_cache.counts()
     both = evaluate(key, 1, ["toy", small("Random")], cfg=CFG, batch_size=1, progress=False,
+                    scene_rule=False,
                     robot=FAST_ROBOT, robot_workers=0)
     assert program_cache.counts(since=before)["episode_programs"] == 1
     assert both.settings["compile_cache"]["episode_programs"] == 1

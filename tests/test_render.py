@@ -9,7 +9,7 @@ from lgas_jax._src.scene import catalog
 from lgas_jax._src.geometry.camera import CameraConfig, camera_rays, look_at_rotation
 from lgas_jax._src.sensing.render import render
 from lgas_jax._src.scene.scene import make_scene, quat_yaw_tilt
-from lgas_jax._src.sensing.views import ViewConfig, initial_viewpoint, sample_feasible_views
+from lgas_jax._src.sensing.views import initial_viewpoint, sample_feasible_views
 from lgas_jax._src.sensing.voxels import init_grid
 from mj_reference import mj_render
 

@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from lgas_jax._src.geometry.camera import CameraConfig, camera_pose, look_at_rotation
+from lgas_jax._src.geometry.camera import camera_pose
 from lgas_jax._src.sensing.views import (ViewConfig, feasible, initial_viewpoint, sample_feasible_views,
                                  search_bounds)
-from lgas_jax._src.sensing.voxels import FREE, init_grid, observe
+from lgas_jax._src.sensing.voxels import FREE, init_grid
 
 
 def test_overview_is_feasible_and_looks_at_the_centre(scenes):

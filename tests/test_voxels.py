@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lgas_jax._src.scene import catalog
-from lgas_jax._src.geometry.camera import CameraConfig, project
+from lgas_jax._src.geometry.camera import CameraConfig
 from lgas_jax._src.scene.scene import make_scene
 from lgas_jax._src.sensing.views import initial_viewpoint, sample_feasible_views
 from lgas_jax._src.sensing.voxels import (FREE, OCCUPIED, OUTSIDE, UNKNOWN, GridConfig, coverage,

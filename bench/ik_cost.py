@@ -25,8 +25,11 @@ from lgas_jax._src.planning.episode import plan_viewpoint
 sys.path.insert(0, os.path.dirname(__file__))
 from arm import decision_inputs  # noqa: E402
 
-VARIANTS = {"restarts 8, no refine (main's IK)": dict(refine=0, random_roll=0.02),
-            "restarts 8, refine 4 x 8 steps, random starts roll free (default)": dict(),
+VARIANTS = {"restarts 8, no refine, level-roll random starts (the IK before the refine)":
+            dict(refine=0, random_roll=0.02),
+            "restarts 8, refine 4 x 8 steps on every failed view (refine_share 1)":
+            dict(refine_share=1.0),
+            "restarts 8, refine 4 x 8 steps on at most a quarter of the views (default)": dict(),
             "restarts 8, no refine, random starts roll free": dict(refine=0)}
 
 

@@ -106,6 +106,11 @@ def test_preset_exports_to_mjcf_and_its_grasps_are_free_in_mujoco(name):
                                                               None, g)
     can, q, opening = (np.asarray(a) for a in grasp_choice(grasps, scene, scene.active))
     assert can.any(), name  # each tool takes something off the default shelf
+    # every restart's solution is a candidate: never fewer objects than the most accurate
+    # solution alone gives
+    first = grasps.replace(q=grasps.q[:, :, :1], reach=grasps.reach[:, :, :1],
+                           fixed=grasps.fixed[:, :, :1], clear=grasps.clear[:, :, :1])
+    assert can.sum() >= np.asarray(grasp_choice(first, scene, scene.active)[0]).sum()
     for k in np.flatnonzero(can):
         others = scene.with_active(np.asarray(scene.active) & (np.arange(scene.num_slots) != k))
         mk = mujoco.MjModel.from_xml_string(lg.scene_to_mjcf(
@@ -151,6 +156,9 @@ def test_seeded_episodes_count_refusals_and_place_every_removal(name):
         assert set(res.refusals) == set(REFUSAL_REASONS)
         grasp_reasons = sum(res.refusals[r] for r in REFUSAL_REASONS if r != "no_place")
         assert grasp_reasons >= res.grasp_skipped  # each skipped object has a reason
+        taken = set(int(k) for k in res.removed if k >= 0)
+        skipped = np.flatnonzero(np.asarray(res.record.grasp_skipped))
+        assert res.grasp_skipped_standing == sum(int(k) not in taken for k in skipped)
         for p in res.placements:
             moved += 1
             if p["to"] is None:
@@ -179,3 +187,27 @@ def deep_contacts(md, depth=2e-3):
     m, d = md
     return [(m.geom(c.geom1).name, m.geom(c.geom2).name, c.dist)
             for c in d.contact[:d.ncon] if c.dist < -depth]
+
+
+def test_standing_refusals_leave_out_objects_taken_later():
+    """A refusal stands only when the object is never removed in the episode: an object
+    refused at one decision (a neighbour in the way) and taken at a later one is counted in
+    the raw refusals, not in the standing ones."""
+    import types
+
+    import numpy as np
+
+    from lgas_jax._src.evaluation.result import never_removed, refusal_counts
+
+    k, reasons = 4, len(REFUSAL_REASONS)
+    refused = np.zeros((k, reasons), bool)
+    refused[0, REFUSAL_REASONS.index("collision")] = True   # refused, taken at step 1
+    refused[1, REFUSAL_REASONS.index("reach")] = True       # refused, never taken
+    refused[2, REFUSAL_REASONS.index("no_place")] = True    # no place, taken after padding: no
+    rec = types.SimpleNamespace(refused=refused, grasp_skipped=refused[:, :2].any(1),
+                                step_removed=np.array([-1, 0, 3, -1, 2]), n_steps=4)
+    assert never_removed(rec).tolist() == [False, True, True, False]
+    raw, standing = refusal_counts(rec), refusal_counts(rec, standing=True)
+    assert raw["collision"] == 1 and standing["collision"] == 0
+    assert raw["reach"] == standing["reach"] == 1
+    assert raw["no_place"] == standing["no_place"] == 1  # step 4 lies past n_steps

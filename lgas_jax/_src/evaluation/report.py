@@ -20,14 +20,17 @@ EPISODE_FIELDS = ("method", "scene", "prompt", "anchor", "direction", "prompt_ok
                   "success", "objects_moved", "distinct_objects_moved", "viewpoints",
                   "coverage0", "final_coverage", "planning_s", "robot_s", "total_s",
                   "robot_move_s", "robot_pick_place_s", "robot_restore_s", "robot_capture_s",
-                  "robot_gripper_s", "robot_failed_plans", "grasp_skipped", "relocated",
+                  "robot_gripper_s", "robot_failed_plans", "grasp_skipped",
+                  "grasp_skipped_standing", "relocated",
                   "staged", "tabled", "place_tries", "place_failed", "removed",
-                  *(f"refused_{r}" for r in REFUSAL_REASONS))
+                  *(f"refused_{r}" for r in REFUSAL_REASONS),
+                  *(f"standing_{r}" for r in REFUSAL_REASONS))
 TABLE_FIELDS = ("method", "episodes", "sr_percent", "objects_moved_mean", "objects_moved_std",
                 "distinct_objects_moved_mean", "distinct_objects_moved_std",
                 "viewpoints_mean", "viewpoints_std", "planning_s_mean", "planning_s_std",
                 "robot_s_mean", "robot_s_std", "total_s_mean", "total_s_std",
                 "final_coverage_mean", "robot_failed_plans", "grasp_skipped_mean",
+                "grasp_skipped_standing_mean",
                 "relocated_mean", "staged_mean", "place_tries_mean", "place_failed_mean",
                 "paper_sr_percent", "paper_objects_moved",
                 "paper_viewpoints", "paper_time_s")
@@ -51,13 +54,16 @@ def episode_row(res, task) -> dict:
                 robot_pick_place_s=rb["pick_place"], robot_restore_s=rb["restore"],
                 robot_capture_s=rb["capture"], robot_gripper_s=rb["gripper"],
                 robot_failed_plans=int(rb["failed"]), grasp_skipped=int(res.grasp_skipped),
+                grasp_skipped_standing=int(res.grasp_skipped_standing),
                 relocated=sum(p["where"] == "board" for p in places),
                 staged=sum(p["where"] != "board" for p in places),
                 tabled=sum(p["where"] == "table" for p in places),
                 place_tries=0 if rec is None else int(rec.place_tries),
                 place_failed=int(res.placement_failures),
                 removed=" | ".join(" ".join(str(s) for s in v) for v in res.removed_per_view),
-                **{f"refused_{r}": int(res.refusals.get(r, 0)) for r in REFUSAL_REASONS})
+                **{f"refused_{r}": int(res.refusals.get(r, 0)) for r in REFUSAL_REASONS},
+                **{f"standing_{r}": int(res.refusals_standing.get(r, 0))
+                   for r in REFUSAL_REASONS})
 
 
 def _ms(x):
@@ -79,6 +85,9 @@ def summarize(method: str, episodes: list) -> dict:
     row["final_coverage_mean"] = _ms([e["final_coverage"] for e in episodes])[0]
     row["robot_failed_plans"] = int(sum(e.get("robot_failed_plans", 0) for e in episodes))
     row["grasp_skipped_mean"] = _ms([e.get("grasp_skipped", 0) for e in episodes])[0]
+    standing = [e.get("grasp_skipped_standing") for e in episodes]  # None: journalled before
+    row["grasp_skipped_standing_mean"] = (None if any(v is None for v in standing)
+                                          else _ms(standing)[0])
     for name in ("relocated", "staged", "place_tries", "place_failed"):
         vals = [e.get(name) for e in episodes]  # None: rows of a run journalled without them
         row[name + "_mean"] = None if any(v is None for v in vals) else _ms(vals)[0]
@@ -117,7 +126,8 @@ def markdown_table(res) -> str:
                      f"{_pm(r, 'distinct_objects_moved')} | {_pm(r, 'viewpoints')} | "
                      f"{_pm(r, 'planning_s')} | "
                      f"{_pm(r, 'robot_s', 1)} | {_pm(r, 'total_s', 1)} | "
-                     f"{r['robot_failed_plans']} | {r['grasp_skipped_mean']:.2f} | "
+                     f"{r['robot_failed_plans']} | {r['grasp_skipped_mean']:.2f} "
+                     f"({_num(r.get('grasp_skipped_standing_mean'))}) | "
                      f"{_num(r['relocated_mean'])} / {_num(r['staged_mean'])} | "
                      f"{_num(r['place_failed_mean'])} of {_num(r['place_tries_mean'])} | "
                      + " | ".join(paper)
@@ -136,7 +146,8 @@ def markdown_table(res) -> str:
               + ", constants for the gripper and the captures "
               "(robot_time.py). Failed motions: motions that could not be planned (all episodes;"
               " each adds its straight joint-space time). Ungraspable skipped: objects per "
-              "episode the removal policy would have taken but the arm could not grasp. "
+              "episode the removal policy would have taken but the arm could not grasp "
+              "(in brackets: those of them never removed later in the episode). "
               "Relocated / staged: removals per episode put on the board / carried out of the "
               "shelf (to the side table); no place: place searches per episode that found "
               "no place at all, of those run (--: some episodes were recorded before these "

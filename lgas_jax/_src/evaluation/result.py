@@ -41,7 +41,11 @@ class EpisodeResult:
     could not be planned, each in "plans" with why); grasp_skipped: objects the removal policy
     would have taken but the arm could not grasp then; refusals: {reason: objects} for each of
     ``REFUSAL_REASONS`` (why an object the policy wanted was not taken: a grasp refused for
-    reach, collision, width or no face, or no place found); roi: the Roi; command: the parsed
+    reach, collision, width or no face, or no place found); grasp_skipped_standing,
+    refusals_standing: the same counted only over objects never removed in the episode (an
+    object refused at one decision -- a neighbour in the way -- and taken at a later one is a
+    refusal that did not stand: these are the objects the policy wanted that the arm could not
+    take at all); roi: the Roi; command: the parsed
     Command (None if an Roi was given); record: the raw EpisodeRecord (NumPy);
     no_reachable_view: planned viewpoints for which the search found no view the arm can take
     (the camera went back to v0; ``note`` then says so); scene: the Scene the episode ran on
@@ -69,6 +73,8 @@ class EpisodeResult:
     robot_breakdown: dict
     grasp_skipped: int = 0
     refusals: dict = field(default_factory=dict)
+    grasp_skipped_standing: int = 0
+    refusals_standing: dict = field(default_factory=dict)
     roi: object = None
     command: object = None
     record: EpisodeRecord | None = None
@@ -158,13 +164,25 @@ class EpisodeResult:
         return self.parse_seconds + self.planning_seconds + self.robot_seconds
 
 
-def refusal_counts(rec) -> dict:
+def never_removed(rec) -> np.ndarray:
+    """(K,) bool of ONE scene's record: slots that no step of the episode removed."""
+    removed = np.asarray(rec.step_removed)[:int(rec.n_steps)]
+    out = np.ones(np.asarray(rec.grasp_skipped).shape[-1], bool)
+    out[removed[removed >= 0]] = False
+    return out
+
+
+def refusal_counts(rec, standing: bool = False) -> dict:
     """{reason: objects refused for it} of ONE scene's record, every REFUSAL_REASONS key (all
-    0 for a record made before reasons were kept)."""
+    0 for a record made before reasons were kept); standing: only objects never removed in the
+    episode (``never_removed``)."""
     refused = getattr(rec, "refused", None)
     if refused is None:
         return {r: 0 for r in REFUSAL_REASONS}
-    n = np.asarray(refused).sum(0)
+    refused = np.asarray(refused)
+    if standing:
+        refused = refused & never_removed(rec)[:, None]
+    n = refused.sum(0)
     return {r: int(n[i]) for i, r in enumerate(REFUSAL_REASONS)}
 
 
@@ -194,7 +212,9 @@ def result_from_record(rec: EpisodeRecord, v0, method: str, prompt: str = "",
         compile_seconds=float(extra.pop("compile_seconds", 0.0)),
         parse_seconds=float(extra.pop("parse_seconds", 0.0)), robot_seconds=rt["total"],
         robot_breakdown=rt, grasp_skipped=int(np.asarray(rec.grasp_skipped).sum()),
-        refusals=refusal_counts(rec), record=rec,
+        refusals=refusal_counts(rec),
+        grasp_skipped_standing=int((np.asarray(rec.grasp_skipped) & never_removed(rec)).sum()),
+        refusals_standing=refusal_counts(rec, standing=True), record=rec,
         no_reachable_view=int(np.sum(~np.isfinite(rec.plan_score[:nv]))), scene=scene, **extra)
 
 

@@ -10,8 +10,9 @@ spot and reaches in or out, so the object turns about the vertical with the hand
 rest, so it stands at rest turned); its footprint keeps ``wall_gap`` inside the table's edges
 and ``gap`` from the objects already there; the place pose is the pick's turned about the
 base's z axis by that angle and moved to the spot, its IK started from the pick's joint angles
-with joint 1 turned by the same angle; spots whose distance from the base is nearest the
-object's own (the least reach change) are tried first.
+with joint 1 turned by the same angle; spots that joint 1 can turn to within its limits come
+first, and among them those whose distance from the base is nearest the object's own (the
+least reach change).
 
 ``find_placement`` searches ``PlacementConfig.num_candidates`` spots on the board for ONE object
 of ONE scene, keeping the object's orientation (it stood at rest on the board, so it stands at
@@ -310,7 +311,14 @@ def find_table_place(key, scene: Scene, slot, q_pick, cfg: PlacementConfig, gras
     z = p[2] - scene.shelf_lo[2] + t_lo[2]
     pos = jnp.concatenate([xy, jnp.broadcast_to(z, (len(xy), 1))], -1)
     reach_change = jnp.abs(jnp.linalg.norm(xy, axis=-1) - jnp.linalg.norm(p[:2]))
-    rank = jnp.where(valid, -(reach_change + 0.05 * jnp.abs(turn)), -jnp.inf)
+    # The turn is joint 1's: the pick's configuration turned by it puts the object on the spot
+    # exactly, unless joint 1 would pass its limit (the table lies 105-155 degrees round from
+    # the shelf, so an object picked on the shelf's left side cannot be turned to the table's
+    # far end). Such spots come last: the IK from the clipped start seldom finds another way.
+    q1 = jnp.stack([q_pick[0][0], q_pick[1][0]])
+    within = jnp.all((q1[None] + turn[:, None] >= Q_LOWER[0] + 0.02)
+                     & (q1[None] + turn[:, None] <= Q_UPPER[0] - 0.02), -1)
+    rank = jnp.where(valid, -(reach_change + 0.05 * jnp.abs(turn)) - 10.0 * ~within, -jnp.inf)
     best_rank, best = jax.lax.top_k(rank, cfg.num_reach)
     # the arm turns at its base: the object, turned with it about the base's z, onto the spot
     rot = jax.vmap(_rot_z)(turn[best])

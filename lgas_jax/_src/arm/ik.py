@@ -184,10 +184,9 @@ def _refine(key, views, q, ok, acc, scene, state, cfg: IKConfig, objects, grippe
     view with the hand turned (joint 7 by a quarter or half turn) and the other joints shaken
     by refine_sigma, for refine_iterations steps without the roll pull.
 
-    Only failures are worth it, and only ``refine_count`` of them (the first in the order
-    given: the planner passes its elites best first) are solved, so the round costs a fixed
-    share of the first one instead of a third more solves and collision tests for every view;
-    when no view failed it is skipped (outside vmap). -> (q (n, 7), ok (n,))."""
+    Only failures are worth it, and at most ``refine_count`` of them (the first in the order
+    given: the planner passes its elites best first) are solved; when no view failed the round
+    is skipped (outside vmap). -> (q (n, 7), ok (n,))."""
     n = views.shape[0]
     m, r = refine_count(n, cfg), cfg.refine
     idx = jnp.argsort(ok, stable=True)[:m]    # failures first, in the given order

@@ -102,7 +102,10 @@ class IKConfig:
     refine_sigma: float = struct.field(pytree_node=False, default=0.6)
     refine_iterations: int = struct.field(pytree_node=False, default=8)
     random_roll: float = struct.field(pytree_node=False, default=0.0)
-    refine_share: float = struct.field(pytree_node=False, default=0.25)
+    # 1: every failed view. A cap (0.25) halves the arm's test on 100 elites of the default
+    # scene (0.19 -> 0.09 s) but leaves none of them reachable there, and the decision then
+    # runs the full search with the test on every sample (3.7 s against 0.48 s): bench/ik_cost.py
+    refine_share: float = struct.field(pytree_node=False, default=1.0)
 
     def __post_init__(self):
         check_int("IKConfig", "restarts", self.restarts, 1, 1024)

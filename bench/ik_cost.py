@@ -25,11 +25,8 @@ from lgas_jax._src.planning.episode import plan_viewpoint
 sys.path.insert(0, os.path.dirname(__file__))
 from arm import decision_inputs  # noqa: E402
 
-VARIANTS = {"restarts 8, no refine, level-roll random starts (the IK before the refine)":
-            dict(refine=0, random_roll=0.02),
-            "restarts 8, refine 4 x 8 steps on every failed view (default)": dict(),
-            "restarts 8, refine 4 x 8 steps on at most a quarter of the views (refine_share 0.25)":
-            dict(refine_share=0.25),
+VARIANTS = {"restarts 8, no refine (main's IK)": dict(refine=0, random_roll=0.02),
+            "restarts 8, refine 4 x 8 steps, random starts roll free (default)": dict(),
             "restarts 8, no refine, random starts roll free": dict(refine=0)}
 
 

@@ -215,39 +215,3 @@ def test_view_ik_solves_95_percent_of_reachable_targets_near_the_shelf():
         solved += int(good.sum())
         total += len(v)
     assert solved / total >= 0.95, (solved, total)
-
-
-@pytest.mark.slow  # two view IK compiles: about 40 s of CPU
-def test_view_ik_refines_only_failed_views_and_at_most_its_share():
-    """The refine round restarts views the first round failed, at most
-    ``IKConfig.refine_share`` of them: it never loses a view the first round solved (the same
-    key gives the same first round), it changes only views that round failed, and never more
-    of them than ``refine_count``; what it calls solved is solved (5 mm, 1 degree) and free of
-    the shelf in the exact test."""
-    from lgas_jax._src.arm.ik import refine_count
-
-    sc = lg.sample_scenes(jax.random.PRNGKey(7), lg.SceneConfig(), n=1)[0]
-    lo = np.asarray(sc.shelf_lo) - sc.board
-    hi = np.asarray(sc.shelf_hi) + sc.board
-    q = _random_q(4096, 5)
-    t = np.asarray(lg.arm_forward(q))
-    c = t[:, :3, 3]
-    near = np.linalg.norm(np.maximum(np.maximum(lo - c, c - hi), 0), axis=-1) <= 0.15
-    free = near & ~np.asarray(lg.arm_in_collision(q, sc))
-    v = np.concatenate([c, c + 0.4 * t[:, :3, 2]], 1)[free][:48].astype(np.float32)
-    key = jax.random.PRNGKey(3)
-    base = lg.IKConfig()
-    q0, ok0 = (np.asarray(a) for a in lg.view_ik(key, v, sc, None, base.replace(refine=0)))
-    small = base.replace(refine_share=2 / len(v))
-    q1, ok1 = (np.asarray(a) for a in lg.view_ik(key, v, sc, None, small))
-    assert refine_count(len(v), small) == 2
-    assert np.all(ok1 >= ok0)
-    changed = np.any(q1 != q0, -1)
-    assert not np.any(changed & ok0) and changed.sum() <= 2
-    assert (~ok0).sum() > 0  # the targets leave the refine round something to do
-    got = np.asarray(lg.arm_forward(q1))
-    err = np.linalg.norm(got[:, :3, 3] - v[:, :3], axis=1)
-    ang = np.degrees(np.arccos(np.clip((got[:, :3, 2] * (v[:, 3:] - v[:, :3]) / 0.4).sum(1),
-                                       -1, 1)))
-    assert np.all((err[ok1] <= 0.005) & (ang[ok1] <= 1.0))
-    assert not np.asarray(lg.arm_in_collision(q1[ok1], sc)).any()

@@ -155,69 +155,43 @@ def view_ik_unchecked(key, views, scene, state=None, cfg: IKConfig | None = None
     w_roll = jnp.tile(jnp.asarray([_W_ROLL] * fixed + [cfg.random_roll] * (restarts - fixed),
                                   jnp.float32), n)
     q, err_p, err_a = solve_views(q0, rep, cfg.iterations, gripper, w_roll)
-    # one collision test for every candidate (the belief test erodes the free space per call)
-    hit = col.collision_unchecked(q, scene, state, cfg.probe_spacing, objects, gripper)
-    good = ((err_p <= tol_pos) & (err_a <= math.radians(tol_deg)) & ~hit).reshape(n, restarts)
-    acc = (err_p + 0.1 * err_a).reshape(n, restarts)
-    cost = jnp.where(good, acc, jnp.inf)
-    # fall back to the most accurate (even if infeasible) when no restart succeeds
-    pick = jnp.where(good.any(1), cost.argmin(1), acc.argmin(1))
-    q = q.reshape(n, restarts, am.NUM_JOINTS)[jnp.arange(n), pick]
-    ok, acc = good.any(1), acc[jnp.arange(n), pick]
     if cfg.refine:
-        q, ok = _refine(key, views, q, ok, acc, scene, state, cfg, objects, gripper)
-    return q, ok
-
-
-def refine_count(n: int, cfg: IKConfig) -> int:
-    """How many of n views the refine round can take: ``cfg.refine_share`` of them (at least
-    one), the first-round failures in the order given."""
-    return max(1, min(n, int(math.ceil(n * cfg.refine_share))))
-
-
-def _refine(key, views, q, ok, acc, scene, state, cfg: IKConfig, objects, gripper):
-    """The refine round on the views (n, 6) whose first round failed (ok False).
-
-    Most misses reach the pose with the hand's palm or fingers on a board next to the camera:
-    the level-roll pull puts the hand the same way round each time. The roll is free (``ok``
-    ignores it), so restart from the first round's most accurate solution q (n, 7) of a failed
-    view with the hand turned (joint 7 by a quarter or half turn) and the other joints shaken
-    by refine_sigma, for refine_iterations steps without the roll pull.
-
-    Only failures are worth it, and at most ``refine_count`` of them (the first in the order
-    given: the planner passes its elites best first) are solved; when no view failed the round
-    is skipped (outside vmap). -> (q (n, 7), ok (n,))."""
-    n = views.shape[0]
-    m, r = refine_count(n, cfg), cfg.refine
-    idx = jnp.argsort(ok, stable=True)[:m]    # failures first, in the given order
-    use = ~ok[idx]
-
-    def run():
+        # Most misses reach the pose with the hand's palm or fingers on a board next to the
+        # camera: the level-roll pull puts the hand the same way round each time. The roll is
+        # free (``ok`` ignores it), so restart from the most accurate solution of each view
+        # with the hand turned (joint 7 by a quarter or half turn) and the other joints shaken
+        # by refine_sigma, for refine_iterations steps without the roll pull; these solves join
+        # the candidates.
+        acc = (err_p + 0.1 * err_a).reshape(n, restarts)
+        best = q.reshape(n, restarts, am.NUM_JOINTS)[jnp.arange(n), acc.argmin(1)]
         k_ref = jax.random.fold_in(key, 0x5EF)
-        shake = cfg.refine_sigma * jax.random.normal(k_ref, (m, r, am.NUM_JOINTS))
+        shake = cfg.refine_sigma * jax.random.normal(k_ref, (n, cfg.refine, am.NUM_JOINTS))
         turns = np.asarray([math.pi / 2, -math.pi / 2, math.pi, -math.pi], np.float32)
-        shake = shake.at[:, :, 6].set(np.resize(turns, r) + 0.25 * shake[:, :, 6])
-        q1 = q[idx][:, None] + shake
+        turn = np.resize(turns, cfg.refine)
+        shake = shake.at[:, :, 6].set(turn + 0.25 * shake[:, :, 6])
+        q1 = best[:, None] + shake
         # a turn past joint 7's limit goes the other way round
         q7 = q1[..., 6]
         q7 = jnp.where(q7 > kin.Q_UPPER[6], q7 - 2 * math.pi,
                        jnp.where(q7 < kin.Q_LOWER[6], q7 + 2 * math.pi, q7))
         q1 = jnp.clip(q1.at[..., 6].set(q7), kin.Q_LOWER, kin.Q_UPPER)
-        q1, e1p, e1a = solve_views(q1.reshape(m * r, am.NUM_JOINTS),
-                                   jnp.repeat(views[idx], r, axis=0),
+        q1, e1p, e1a = solve_views(q1.reshape(n * cfg.refine, am.NUM_JOINTS),
+                                   jnp.repeat(views, cfg.refine, axis=0),
                                    cfg.refine_iterations, gripper, w_roll=0.0)
-        hit = col.collision_unchecked(q1, scene, state, cfg.probe_spacing, objects, gripper)
-        good = ((e1p <= cfg.tol_pos) & (e1a <= math.radians(cfg.tol_deg)) & ~hit).reshape(m, r)
-        a1 = (e1p + 0.1 * e1a).reshape(m, r)
-        j = jnp.where(good.any(1), jnp.where(good, a1, jnp.inf).argmin(1), a1.argmin(1))
-        q1 = q1.reshape(m, r, am.NUM_JOINTS)[jnp.arange(m), j]
-        # a refined view takes its solution when it is good, or more accurate than the first
-        # round's failed one (``q`` is the most accurate attempt where ok is False)
-        took = use & (good.any(1) | (a1[jnp.arange(m), j] < acc[idx]))
-        return (q.at[idx].set(jnp.where(took[:, None], q1, q[idx])),
-                ok.at[idx].set(ok[idx] | (use & good.any(1))))
-
-    return jax.lax.cond(use.any(), run, lambda: (q, ok))
+        cat = lambda a, b, d: jnp.concatenate(  # noqa: E731  per view: restarts, then shakes
+            [a.reshape((n, restarts) + d), b.reshape((n, cfg.refine) + d)], 1).reshape(
+            (-1,) + d)
+        q, err_p, err_a = cat(q, q1, (am.NUM_JOINTS,)), cat(err_p, e1p, ()), cat(err_a, e1a, ())
+        restarts = restarts + cfg.refine
+    # one collision test for every candidate (the belief test erodes the free space per call)
+    hit = col.collision_unchecked(q, scene, state, cfg.probe_spacing, objects, gripper)
+    good = (err_p <= tol_pos) & (err_a <= math.radians(tol_deg)) & ~hit
+    cost = jnp.where(good, err_p + 0.1 * err_a, jnp.inf).reshape(n, restarts)
+    # fall back to the most accurate (even if infeasible) when no restart succeeds
+    fallback = (err_p + 0.1 * err_a).reshape(n, restarts)
+    pick = jnp.where(jnp.isfinite(cost.min(1)), cost.argmin(1), fallback.argmin(1))
+    q = q.reshape(n, restarts, am.NUM_JOINTS)[jnp.arange(n), pick]
+    return q, good.reshape(n, restarts).any(1)
 
 
 def _check_views(views):

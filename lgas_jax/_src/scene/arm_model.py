@@ -87,10 +87,8 @@ class IKConfig:
     camera centre and optical axis must come; probe_spacing (m): distance between the points
     of the belief collision test along each capsule; refine: more starts per view, each the
     first round's most accurate solution with the hand turned on joint 7 and its joints shaken
-    by refine_sigma (rad), solved for refine_iterations steps (refine 0: none), for the views
-    whose first round failed, at most refine_share of the views (the first failures in the
-    order given); random_roll: the weight of the level-roll pull on the random starts (0: they
-    keep their own roll).
+    by refine_sigma (rad), solved for refine_iterations steps (refine 0: none); random_roll:
+    the weight of the level-roll pull on the random starts (0: they keep their own roll).
     """
 
     restarts: int = struct.field(pytree_node=False, default=8)
@@ -102,10 +100,6 @@ class IKConfig:
     refine_sigma: float = struct.field(pytree_node=False, default=0.6)
     refine_iterations: int = struct.field(pytree_node=False, default=8)
     random_roll: float = struct.field(pytree_node=False, default=0.0)
-    # 1: every failed view. A cap (0.25) halves the arm's test on 100 elites of the default
-    # scene (0.19 -> 0.09 s) but leaves none of them reachable there, and the decision then
-    # runs the full search with the test on every sample (3.7 s against 0.48 s): bench/ik_cost.py
-    refine_share: float = struct.field(pytree_node=False, default=1.0)
 
     def __post_init__(self):
         check_int("IKConfig", "restarts", self.restarts, 1, 1024)
@@ -114,7 +108,6 @@ class IKConfig:
         check_int("IKConfig", "refine_iterations", self.refine_iterations, 1, 10_000)
         for name in ("tol_pos", "tol_deg", "probe_spacing", "refine_sigma"):
             check_number("IKConfig", name, getattr(self, name), 0.0, lo_open=True)
-        check_number("IKConfig", "refine_share", self.refine_share, 0.0, 1.0, lo_open=True)
 
 
 def capsules(gripper: Gripper | None = None, opening: float | None = None) -> tuple:

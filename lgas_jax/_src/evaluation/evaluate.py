@@ -372,7 +372,9 @@ def evaluate(key, n_scenes: int = 100, methods=None, *, cfg: SensingConfig | Non
             scenes, tasks, scene_stats = evaluation_scenes(
                 jax.device_put(k_scene, host), jax.device_put(k_prompt, host), scene_cfg, n,
                 cfg, backend, rule=scene_rule, log=log)
-        scenes = jax.device_put(scenes)  # the episodes' device
+        # the episodes' device: arrays made on the host device are committed there, and a
+        # plain device_put would leave them on it
+        scenes = jax.device_put(scenes, jax.devices()[0])
         boxes = jnp.asarray(np.stack([np.asarray(t.roi.box) for t in tasks]), jnp.float32)
         masks = jnp.asarray(np.stack([np.asarray(t.roi.mask) for t in tasks]), jnp.bool_)
         # scenes, prompts and ROIs, weights (lowering the programs excluded)

@@ -37,10 +37,14 @@ def nets():
     return {"roi": (net, init_variables(net, jax.random.PRNGKey(0)))}
 
 
+# The Python evaluate calls here run on the sampled scenes as they come (scene_rule=False): the
+# scene set's acceptance rule compiles programs of its own, tested in test_scene_set.py and
+# through the CLI test below.
 @pytest.fixture(scope="module")
 def result(nets):
     # 3 scenes in chunks of 2: the last chunk is padded (one compile per method)
-    return evaluate(jax.random.PRNGKey(11), 3, ["ours", RANDOM], cfg=CFG, nets=nets,
+    return evaluate(jax.random.PRNGKey(11), 3, ["ours", RANDOM], cfg=CFG, scene_rule=False,
+                    nets=nets,
                     batch_size=2, progress=False, robot=FAST_ROBOT)
 
 
@@ -97,7 +101,8 @@ def test_rows_and_episodes(result):
 
 @pytest.mark.slow  # compiles the one-episode program too
 def test_same_key_same_table_and_episode_timing_agrees(result, nets):
-    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, scene_rule=False,
+                     nets=nets, batch_size=2,
                      progress=False, timing="episode", robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     first = [strip(e) for e in result.episodes if e["method"] == "Random"]
@@ -108,7 +113,8 @@ def test_same_key_same_table_and_episode_timing_agrees(result, nets):
 def test_default_batch_and_threaded_compile_agree(result, nets):
     # the backend's default chunk (1 scene on a CPU: padded chunks of 2 before) and programs
     # compiled in two threads give the same episodes as the fixture's chunks of 2
-    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, progress=False,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, scene_rule=False,
+                     nets=nets, progress=False,
                      compile_workers=2, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
@@ -116,7 +122,7 @@ def test_default_batch_and_threaded_compile_agree(result, nets):
     assert again.settings["batch_size"] == min(3, default_batch_size())
     assert all(again.settings[f"{k}_wall_seconds"] > 0 for k in ("setup", "compile", "episodes"))
     with pytest.raises(ValueError, match="compile_workers"):
-        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, compile_workers=0,
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, scene_rule=False, compile_workers=0,
                  progress=False)
 
 
@@ -126,7 +132,8 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
     from lgas_jax._src.evaluation import evaluate as ev
 
     monkeypatch.setattr(ev, "_host_device", lambda: jax.devices("cpu")[0])
-    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, scene_rule=False,
+                     nets=nets, batch_size=2,
                      progress=False, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
@@ -136,7 +143,8 @@ def test_tasks_prepared_on_a_host_device(result, nets, monkeypatch):
 def test_robot_time_in_worker_processes_as_in_this_process(result, nets):
     # planned motions (RRT-Connect, seeded per motion) give the same robot time in a spawned
     # worker as here, and the rows keep their order
-    runs = [evaluate(jax.random.PRNGKey(11), 2, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
+    runs = [evaluate(jax.random.PRNGKey(11), 2, [RANDOM], cfg=CFG, scene_rule=False,
+                     nets=nets, batch_size=2,
                      progress=False, robot_workers=w) for w in (0, 1)]  # the fixture's program
     timed = ("planning_s", "total_s")
     strip = lambda e: {k: v for k, v in e.items() if k not in timed}  # noqa: E731
@@ -145,7 +153,7 @@ def test_robot_time_in_worker_processes_as_in_this_process(result, nets):
     assert all(e["robot_s"] > 0 for e in runs[1].episodes)
     assert [r.settings["robot_workers"] for r in runs] == [0, 1]
     with pytest.raises(ValueError, match="robot-time workers"):
-        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, robot_workers=-1,
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, scene_rule=False, robot_workers=-1,
                  progress=False)
 
 
@@ -172,7 +180,8 @@ def test_xla_options_compile_their_own_program(result, nets):
     # an option that does not apply on this backend (GPU autotuning) gives the same episodes;
     # the program is compiled anew (options are part of the executable cache key) and recorded
     opts = {"xla_gpu_autotune_level": "0"}
-    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, nets=nets, batch_size=2,
+    again = evaluate(jax.random.PRNGKey(11), 3, [RANDOM], cfg=CFG, scene_rule=False,
+                     nets=nets, batch_size=2,
                      progress=False, xla_options=opts, robot=FAST_ROBOT)
     strip = lambda e: {k: v for k, v in e.items() if not k.endswith("_s")}  # noqa: E731
     assert [strip(e) for e in again.episodes] == [strip(e) for e in result.episodes
@@ -184,7 +193,7 @@ def test_xla_options_compile_their_own_program(result, nets):
 def test_unknown_xla_option_fails_before_the_episodes(result):
     assert result.settings["xla_options"] == {}
     with pytest.raises(ValueError, match="xla_no_such_option"):
-        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, progress=False,
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, scene_rule=False, progress=False,
                  xla_options={"xla_no_such_option": "1"})
 
 
@@ -237,13 +246,16 @@ def test_region_density_and_bins():
 
 def test_bad_arguments(nets):
     with pytest.raises(ValueError, match="unknown method 'S-XX'.*ours"):
-        evaluate(jax.random.PRNGKey(0), 1, ["S-XX"], cfg=CFG, nets=nets, progress=False)
+        evaluate(jax.random.PRNGKey(0), 1, ["S-XX"], cfg=CFG, scene_rule=False,
+                 nets=nets, progress=False)
     with pytest.raises(ValueError, match="n_scenes"):
-        evaluate(jax.random.PRNGKey(0), 0, cfg=CFG, progress=False)
+        evaluate(jax.random.PRNGKey(0), 0, cfg=CFG, scene_rule=False, progress=False)
     with pytest.raises(ValueError, match="timing"):
-        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, timing="fast", progress=False)
+        evaluate(jax.random.PRNGKey(0), 1, [RANDOM], cfg=CFG, scene_rule=False,
+                 timing="fast", progress=False)
     with pytest.raises(ValueError, match="twice"):
-        evaluate(jax.random.PRNGKey(0), 1, ["ours", "RS-VB"], cfg=CFG, progress=False)
+        evaluate(jax.random.PRNGKey(0), 1, ["ours", "RS-VB"], cfg=CFG, scene_rule=False,
+                 progress=False)
 
 
 def _args(argv):

@@ -26,8 +26,6 @@ import numpy as np
 
 from lgas_jax._src.runtime import distributed, fileio, program_cache
 from lgas_jax._src.sensing import voxels
-from lgas_jax._src.language import PromptError, make_prompt, roi_for
-from lgas_jax._src.language.prompts import MIN_ROI_EXTENT
 from lgas_jax._src.planning import methods as methods_lib
 from lgas_jax._src.evaluation import journal as journal_lib, report
 from lgas_jax._src.planning.config import SensingConfig
@@ -38,9 +36,9 @@ from lgas_jax._src.evaluation.runner import (EPISODE_AXES, check_compiler_option
                                            compiled_episode, episode_args,
                                            precompile_count, start_precompile)
 from lgas_jax._src.evaluation.scene_set import evaluation_scenes
+from lgas_jax._src.evaluation.tasks import Task, make_task, make_tasks, region_density  # noqa: F401
 from lgas_jax._src.scene.scene import SceneConfig, sample_scenes
 from lgas_jax._src.sensing.views import initial_viewpoint
-from lgas_jax._src.language.roi import ground_prompt
 
 TIMINGS = ("batched", "episode")
 # Scenes per vmapped call when none is given. A vmapped episode runs until its slowest scene
@@ -58,21 +56,6 @@ def default_batch_size() -> int:
 
 
 @dataclass
-class Task:
-    """One scene's prompt and ROI. density: objects in the ROI / ROI volume (objects per m^3;
-    objects = active slots other than the anchor whose centre lies in the ROI box)."""
-
-    index: int
-    prompt: str
-    anchor: int
-    direction: str
-    roi: object
-    density: float
-    prompt_ok: bool
-    parse_seconds: float
-
-
-@dataclass
 class EvalResult:
     """rows: one Table I row per method (report.summarize); episodes: one dict per episode;
     settings: what was run; compile_seconds: per method."""
@@ -81,16 +64,6 @@ class EvalResult:
     episodes: list
     settings: dict
     compile_seconds: dict = field(default_factory=dict)
-
-
-def region_density(scene, roi) -> float:
-    """Objects in the ROI per m^3 of ROI box (paper Fig. 5's x axis), anchor excluded."""
-    lo, hi = np.asarray(roi.box[0], np.float64), np.asarray(roi.box[1], np.float64)
-    pos = np.asarray(scene.obj_pos, np.float64)
-    inside = np.all((pos >= lo) & (pos <= hi), -1) & np.asarray(scene.active, bool)
-    inside[roi.anchor] = False
-    vol = float(np.prod(np.maximum(hi - lo, 0.0)))
-    return float(inside.sum() / vol) if vol > 0 else 0.0
 
 
 def _host_device():
@@ -102,31 +75,6 @@ def _host_device():
         return jax.devices("cpu")[0]
     except RuntimeError:  # JAX_PLATFORMS without cpu
         return None
-
-
-def make_tasks(key, scenes, n: int, grid, backend: str = "auto") -> list:
-    """A prompt per scene, parsed and grounded like a user's (see the module doc)."""
-    from lgas_jax._src.language import parse_prompt
-
-    parse_prompt("show me behind the box", backend=backend)  # load the parser outside timing
-    return [make_task(jax.random.fold_in(key, i), scenes[i], grid, backend, i)
-            for i in range(n)]
-
-
-def make_task(key, scene, grid, backend: str = "auto", index: int = 0) -> Task:
-    """ONE scene's prompt (``make_prompt`` with ``MIN_ROI_EXTENT``), parsed and grounded like
-    a user's; PromptError when the scene has no object to ask about."""
-    text, slot, direction = make_prompt(key, scene, grid=grid, min_extent=MIN_ROI_EXTENT)
-    t0 = time.perf_counter()
-    try:
-        roi, cmd = ground_prompt(text, scene, grid, backend)
-        ok = roi.anchor == slot and cmd.direction == direction
-    except PromptError:
-        ok = False
-    dt = time.perf_counter() - t0
-    if not ok:
-        roi = roi_for(scene, slot, direction, grid)
-    return Task(index, text, slot, direction, roi, region_density(scene, roi), ok, dt)
 
 
 def _take(tree, idx):

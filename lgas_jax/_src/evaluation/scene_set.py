@@ -130,7 +130,7 @@ MAX_BLOCKS = 8
 def evaluation_scenes(k_scene, k_prompt, scene_cfg, n: int, cfg: SensingConfig | None = None,
                       backend: str = "auto", rule: bool = True, log=None):
     """The evaluation's ``n`` scenes and prompts (``lgas evaluate``, Table I): -> (scenes (a
-    batch of n), tasks (list of ``evaluate.Task``), stats dict).
+    batch of n), tasks (list of ``tasks.Task``), stats dict).
 
     Block 0 is ``sample_scenes(k_scene, scene_cfg, n)`` with ``make_task`` prompts from
     ``fold_in(k_prompt, i)``, the set without the rule. With ``rule`` (default), a scene of it
@@ -143,7 +143,7 @@ def evaluation_scenes(k_scene, k_prompt, scene_cfg, n: int, cfg: SensingConfig |
     source (block, index), and every candidate's (block, index, coverage, accepted)
     (``tried``).
     """
-    from lgas_jax._src.evaluation.evaluate import make_task, make_tasks
+    from lgas_jax._src.evaluation.tasks import make_task, make_tasks
     from lgas_jax._src.language import PromptError, parse_prompt
     from lgas_jax._src.scene.scene import sample_scenes
 

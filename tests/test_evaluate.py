@@ -84,7 +84,9 @@ def test_rows_and_episodes(result):
     # chunks hit those executables (no compile after the first episode)
     assert result.settings["late_compile_seconds"] == 0.0
     assert result.settings["integrate_kernel"] == "xla"  # unset: "auto", the XLA form on a CPU
-    assert all(result.compile_seconds[m] > 0 for m in ("ours", "Random"))
+    # both methods run in one episode program: its seconds go to the method compiled first,
+    # the repeat costs nothing
+    assert sorted(result.compile_seconds.values())[0] == 0.0 < max(result.compile_seconds.values())
     st = result.settings
     assert st["startup_wall_seconds"] >= max(st["setup_wall_seconds"], st["compile_wall_seconds"])
     # the SR per density bin: a row per method, bins from the scenes' densities

@@ -355,9 +355,9 @@ def test_session_pose_path_follows_the_opencv_convention(scenes):
     s.integrate(np.asarray(r.depth)[::-1, ::-1].copy(), np.asarray(r.seg)[::-1, ::-1].copy(),
                 pose)
     a, b = np.asarray(direct.labels), np.asarray(s.state.labels)
-    # a few pixel-rounding ties at most; the overview of a scene with a full front row observes
-    # a few hundred of these 4 cm voxels
-    assert (a != b).sum() <= 3 and (a >= 1).sum() > 300
+    # a few pixel-rounding ties at most; the overview of a scene whose front row spans the
+    # opening observes about a hundred and fifty of these 4 cm voxels
+    assert (a != b).sum() <= 3 and (a >= 1).sum() > 100
 
 
 def _render(depth, seg):

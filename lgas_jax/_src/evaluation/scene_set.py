@@ -29,7 +29,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from lgas_jax._src.arm.feasibility import view_feasible
+from lgas_jax._src.evaluation.tasks import load_parser, make_task, make_tasks
+from lgas_jax._src.language import PromptError
 from lgas_jax._src.planning.config import SensingConfig
+from lgas_jax._src.scene.scene import sample_scenes
 from lgas_jax._src.sensing import render as render_lib
 from lgas_jax._src.sensing.views import initial_viewpoint
 from lgas_jax._src.sensing.voxels import coverage, init_grid, integrate
@@ -117,8 +120,12 @@ def needs_manipulation(scene, roi, cfg: SensingConfig | None = None) -> bool:
     what a search finds beyond a fixed grid, calibrated against the Oracle). ``roi``: a
     ``language.roi.Roi`` of ONE scene."""
     cfg = SensingConfig() if cfg is None else cfg
-    cov, _, _ = dense_views_coverage(scene, roi.box, roi.mask, cfg)
-    return bool(np.asarray(cov) < cfg.c_max - DENSE_MARGIN)
+    return _views_fall_short(dense_views_coverage(scene, roi.box, roi.mask, cfg)[0], cfg)
+
+
+def _views_fall_short(dense_coverage, cfg: SensingConfig) -> bool:
+    """The rule's test on the dense views' coverage (``needs_manipulation``)."""
+    return bool(np.asarray(dense_coverage) < cfg.c_max - DENSE_MARGIN)
 
 
 # Candidate scenes come in blocks of the set's size; a set whose rule rejects more than this
@@ -143,16 +150,12 @@ def evaluation_scenes(k_scene, k_prompt, scene_cfg, n: int, cfg: SensingConfig |
     source (block, index), and every candidate's (block, index, coverage, accepted)
     (``tried``).
     """
-    from lgas_jax._src.evaluation.tasks import make_task, make_tasks
-    from lgas_jax._src.language import PromptError, parse_prompt
-    from lgas_jax._src.scene.scene import sample_scenes
-
     cfg = SensingConfig() if cfg is None else cfg
     log = log or (lambda m: None)
     block0 = sample_scenes(k_scene, scene_cfg, n)
     if not rule:
         return block0, make_tasks(k_prompt, block0, n, cfg.grid, backend), dict(rule=False)
-    parse_prompt("show me behind the box", backend=backend)  # load the parser outside timing
+    load_parser(backend)
     kept, tasks, dense, source = [], [], [], []
     stats = dict(rule=True, candidates=0, rejected_views=0, rejected_prompt=0)
     want = []  # places of block 0 whose scene was rejected, in order
@@ -172,7 +175,7 @@ def evaluation_scenes(k_scene, k_prompt, scene_cfg, n: int, cfg: SensingConfig |
             try:
                 t = make_task(jax.random.fold_in(kp, i), sc, cfg.grid, backend, place)
                 cov = float(dense_views_coverage(sc, t.roi.box, t.roi.mask, cfg)[0])
-                accept = cov < cfg.c_max - DENSE_MARGIN  # needs_manipulation
+                accept = _views_fall_short(cov, cfg)
                 stats["rejected_views"] += not accept
             except PromptError:
                 stats["rejected_prompt"] += 1

@@ -40,11 +40,16 @@ def region_density(scene, roi) -> float:
     return float(inside.sum() / vol) if vol > 0 else 0.0
 
 
-def make_tasks(key, scenes, n: int, grid, backend: str = "auto") -> list:
-    """A prompt per scene, parsed and grounded like a user's (evaluate's module doc)."""
+def load_parser(backend: str = "auto") -> None:
+    """Load the prompt parser once, so that no task's parse time includes loading it."""
     from lgas_jax._src.language import parse_prompt
 
-    parse_prompt("show me behind the box", backend=backend)  # load the parser outside timing
+    parse_prompt("show me behind the box", backend=backend)
+
+
+def make_tasks(key, scenes, n: int, grid, backend: str = "auto") -> list:
+    """A prompt per scene, parsed and grounded like a user's (evaluate's module doc)."""
+    load_parser(backend)
     return [make_task(jax.random.fold_in(key, i), scenes[i], grid, backend, i)
             for i in range(n)]
 
